@@ -1,0 +1,198 @@
+"""Sparse non-linear pose correctives (paper eq. 3-4; MHR/ATLAS storage).
+
+Storage (see docs/model_format.md, block ``correctives``):
+
+* features ``f = 6D(R(θ_a)) - 6D(I)`` for the joints ``a`` listed in ``corrective_feature_joints``
+  (joint-major, 6 values each; R = Rz·Ry·Rx of the pose Euler, without the rest rotation);
+* first layer ``h = ReLU(W1 f + b1)`` with ``W1`` sparse (COO ``corrective_layer1_indices``);
+* hidden units are partitioned into *groups* g (contiguous ranges); group g writes only the
+  vertices ``corrective_group_vertices[g]`` with a dense second layer ``P_g`` of shape
+  ``(c_g, n_g, 3)`` (the activation mask ``ReLU(A_j)`` is already folded into ``P_g``);
+* ``Δ = Σ_g scatter(h_g @ P_g)`` is added to the rest surface before skinning.
+
+The per-joint ATLAS design is one group per joint j (hidden units fed by n(j)); MHR's layout is a
+single group holding all hidden units and all vertices. :class:`CorrectiveState` evaluates
+incrementally: a group is recomputed only when one of its input joints changed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rotation import rot6d_feature
+
+__all__ = ["CorrectiveGroup", "CorrectiveNetwork", "CorrectiveState"]
+
+
+@dataclass
+class CorrectiveGroup:
+    inputs: np.ndarray  # positions in feature_joints used by this group (sorted)
+    w1: np.ndarray  # (c, 6 * len(inputs)) float64, dense
+    b1: np.ndarray  # (c,)
+    vertices: np.ndarray  # (n,) int64
+    w2: np.ndarray  # (c, 3n) float32
+    joint: int  # joint the group belongs to (-1 = none)
+
+
+class CorrectiveNetwork:
+    """The corrective function of one model. Immutable after construction; stateless evaluation."""
+
+    def __init__(
+        self,
+        num_vertices: int,
+        feature_joints: np.ndarray,
+        layer1_indices: np.ndarray,
+        layer1_weights: np.ndarray,
+        group_hidden_offsets: np.ndarray,
+        group_vertex_offsets: np.ndarray,
+        group_vertices: np.ndarray,
+        group_weights: np.ndarray,
+        layer1_bias: np.ndarray | None = None,
+        group_joints: np.ndarray | None = None,
+    ):
+        self.num_vertices = int(num_vertices)
+        self.feature_joints = np.asarray(feature_joints, dtype=np.int64)
+        hoff = np.asarray(group_hidden_offsets, dtype=np.int64)
+        voff = np.asarray(group_vertex_offsets, dtype=np.int64)
+        rows = np.asarray(layer1_indices[0], dtype=np.int64)
+        cols = np.asarray(layer1_indices[1], dtype=np.int64)
+        vals = np.asarray(layer1_weights, dtype=np.float64)
+        H = int(hoff[-1]) if hoff.size else 0
+        bias = np.zeros(H) if layer1_bias is None else np.asarray(layer1_bias, dtype=np.float64)
+        self.num_hidden = H
+        self.groups: list[CorrectiveGroup] = []
+        gw = np.asarray(group_weights)
+        woff = 0
+        row_group = np.searchsorted(hoff, rows, side="right") - 1
+        order = np.argsort(row_group, kind="stable")
+        rows, cols, vals, row_group = rows[order], cols[order], vals[order], row_group[order]
+        bounds = np.searchsorted(row_group, np.arange(hoff.size))
+        for g in range(hoff.size - 1):
+            h0, h1 = hoff[g], hoff[g + 1]
+            c = h1 - h0
+            r = rows[bounds[g]:bounds[g + 1]] - h0
+            cc = cols[bounds[g]:bounds[g + 1]]
+            v = vals[bounds[g]:bounds[g + 1]]
+            inputs = np.unique(cc // 6)
+            local = np.searchsorted(inputs, cc // 6) * 6 + cc % 6
+            w1 = np.zeros((c, 6 * inputs.size))
+            np.add.at(w1, (r, local), v)
+            verts = np.asarray(group_vertices[voff[g]:voff[g + 1]], dtype=np.int64)
+            n = verts.size
+            w2 = np.asarray(gw[woff:woff + c * n * 3], dtype=np.float32).reshape(c, n * 3)
+            woff += c * n * 3
+            joint = -1 if group_joints is None else int(group_joints[g])
+            self.groups.append(CorrectiveGroup(inputs, w1, bias[h0:h1].copy(), verts, w2, joint))
+        # input position -> groups reading it
+        self.groups_of_input: list[list[int]] = [[] for _ in range(self.feature_joints.size)]
+        for g, grp in enumerate(self.groups):
+            for i in grp.inputs:
+                self.groups_of_input[int(i)].append(g)
+        self.active_vertices = (np.unique(np.concatenate([g.vertices for g in self.groups]))
+                                if self.groups else np.zeros(0, dtype=np.int64))
+
+    # ------------------------------------------------------------------
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], num_vertices: int) -> "CorrectiveNetwork | None":
+        if "corrective_feature_joints" not in arrays:
+            return None
+        return cls(
+            num_vertices,
+            arrays["corrective_feature_joints"],
+            arrays["corrective_layer1_indices"],
+            arrays["corrective_layer1_weights"],
+            arrays["corrective_group_hidden_offsets"],
+            arrays["corrective_group_vertex_offsets"],
+            arrays["corrective_group_vertices"],
+            arrays["corrective_group_weights"],
+            arrays.get("corrective_layer1_bias"),
+            arrays.get("corrective_group_joints"),
+        )
+
+    @property
+    def num_groups(self) -> int:
+        return len(self.groups)
+
+    @property
+    def is_empty(self) -> bool:
+        return self.num_hidden == 0
+
+    def features(self, pose: np.ndarray) -> np.ndarray:
+        """``(J, 3)`` Euler pose -> ``(F, 6)`` features of the feature joints."""
+        return rot6d_feature(np.asarray(pose, dtype=np.float64)[self.feature_joints])
+
+    def group_hidden(self, g: int, feats: np.ndarray) -> np.ndarray:
+        grp = self.groups[g]
+        return np.maximum(grp.w1 @ feats[grp.inputs].reshape(-1) + grp.b1, 0.0)
+
+    def evaluate(self, pose: np.ndarray) -> np.ndarray:
+        """Full evaluation: ``(J, 3)`` pose -> ``(V, 3)`` float64 rest-space offsets."""
+        feats = self.features(pose)
+        delta = np.zeros((self.num_vertices, 3), dtype=np.float64)
+        for g, grp in enumerate(self.groups):
+            h = self.group_hidden(g, feats)
+            if not h.any():
+                continue
+            delta[grp.vertices] += (h.astype(np.float32) @ grp.w2).reshape(-1, 3)
+        return delta
+
+    def new_state(self) -> "CorrectiveState":
+        return CorrectiveState(self)
+
+
+class CorrectiveState:
+    """Incremental evaluator: remembers the last features and hidden activations.
+
+    ``update(pose)`` recomputes only groups whose input joints changed and patches the running
+    offsets with ``P_g^T (h_new - h_old)``. When every hidden unit is zero the offsets are reset
+    to exact zeros, so the rest pose always gives exactly zero correctives.
+    """
+
+    def __init__(self, net: CorrectiveNetwork):
+        self.net = net
+        self.features = np.zeros((net.feature_joints.size, 6))
+        self.hidden = [np.maximum(g.b1, 0.0) if g.b1.any() else np.zeros(g.b1.size) for g in net.groups]
+        self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
+        self.last_groups_recomputed = 0
+        self.last_changed = False
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        self.delta[:] = 0.0
+        for g, grp in enumerate(self.net.groups):
+            h = self.hidden[g]
+            if h.any():
+                self.delta[grp.vertices] += (h.astype(np.float32) @ grp.w2).reshape(-1, 3)
+
+    def reset(self) -> None:
+        self.__init__(self.net)
+
+    def update(self, pose: np.ndarray) -> bool:
+        """Bring the offsets up to date with ``pose``. Returns True when ``delta`` changed."""
+        net = self.net
+        feats = net.features(pose)
+        changed_inputs = np.nonzero(np.any(feats != self.features, axis=1))[0]
+        self.last_groups_recomputed = 0
+        self.last_changed = False
+        if changed_inputs.size == 0:
+            return False
+        self.features[changed_inputs] = feats[changed_inputs]
+        groups = sorted({g for i in changed_inputs for g in net.groups_of_input[int(i)]})
+        any_delta = False
+        for g in groups:
+            h_new = net.group_hidden(g, self.features)
+            h_old = self.hidden[g]
+            self.last_groups_recomputed += 1
+            diff = h_new - h_old
+            if not diff.any():
+                continue
+            grp = net.groups[g]
+            self.delta[grp.vertices] += (diff.astype(np.float32) @ grp.w2).reshape(-1, 3)
+            self.hidden[g] = h_new
+            any_delta = True
+        if any_delta and not any(h.any() for h in self.hidden):
+            self.delta[:] = 0.0
+        self.last_changed = any_delta
+        return any_delta

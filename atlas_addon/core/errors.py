@@ -1,0 +1,84 @@
+"""Typed errors raised by the ATLAS core.
+
+Every error that a model file can provoke derives from :class:`ModelFormatError`
+and names the offending key, so operators can report it verbatim.
+"""
+
+from __future__ import annotations
+
+
+class AtlasError(Exception):
+    """Base class of every error raised deliberately by the ATLAS add-on."""
+
+
+class AtlasModelError(AtlasError):
+    """A model could not be loaded or used."""
+
+
+class DefaultModelMissingError(AtlasModelError):
+    """The built-in default model file is not present in this installation."""
+
+
+class ModelFormatError(AtlasModelError):
+    """A model file violates the format (see docs/model_format.md).
+
+    Attributes
+    ----------
+    key : str
+        The npz key (or ``"<file>"`` / ``"metadata.<field>"``) that is wrong.
+    problem : str
+        Human readable description of the problem.
+    """
+
+    def __init__(self, key: str, problem: str):
+        self.key = key
+        self.problem = problem
+        super().__init__(f"{key}: {problem}")
+
+
+class NotAZipError(ModelFormatError):
+    """The file is not a zip archive (an .npz file is a zip of .npy members)."""
+
+
+class PickledDataError(ModelFormatError):
+    """A member holds a pickled (object) array; such files are refused, never unpickled."""
+
+
+class MissingKeyError(ModelFormatError):
+    """A required key (or a key required by a present optional block) is absent."""
+
+
+class UnexpectedKeyError(ModelFormatError):
+    """A key that the format does not define is present."""
+
+
+class ShapeMismatchError(ModelFormatError):
+    """An array has the wrong number of dimensions or a size inconsistent with other arrays."""
+
+
+class DTypeMismatchError(ModelFormatError):
+    """An array has a dtype the format does not allow for that key."""
+
+
+class NonFiniteError(ModelFormatError):
+    """An array contains NaN or Inf."""
+
+
+class TopologyError(ModelFormatError):
+    """Joint parents are not topologically ordered (a parent must precede its children)."""
+
+
+class IndexRangeError(ModelFormatError):
+    """An index array refers outside its target range."""
+
+
+class WeightSumError(ModelFormatError):
+    """Skin weights (or regressor weights) do not sum to one / are negative."""
+
+
+class MetadataError(ModelFormatError):
+    """The JSON metadata entry is missing, unparsable or inconsistent with the arrays."""
+
+
+class ParamsError(AtlasError):
+    """A :class:`~atlas_addon.core.params.Params` value does not fit the model."""
