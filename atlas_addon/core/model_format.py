@@ -488,7 +488,9 @@ def write_npz(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str, A
     with zipfile.ZipFile(tmp, "w", compression=comp) as zf:
         for key in sorted(out):
             buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.ascontiguousarray(out[key]), allow_pickle=False)
+            arr = out[key]
+            arr = arr if arr.ndim == 0 else np.ascontiguousarray(arr)
+            np.lib.format.write_array(buf, arr, allow_pickle=False)
             info = zipfile.ZipInfo(key + ".npy", date_time=(2020, 1, 1, 0, 0, 0))
             info.compress_type = comp
             info.external_attr = 0o644 << 16
