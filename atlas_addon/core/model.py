@@ -16,7 +16,7 @@ import numpy as np
 
 from . import model_format as fmt
 from .correctives import CorrectiveNetwork
-from .errors import DefaultModelMissingError
+from .errors import AtlasModelError, DefaultModelMissingError, ModelFormatError
 from .kinematics import SkeletonState, depth_levels, forward_kinematics
 from .params import Params
 from .rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix
@@ -140,9 +140,14 @@ class Model:
         path = Path(path)
         arrays = fmt.read_npz(path)
         meta = fmt.parse_metadata(arrays)
-        fmt.validate(arrays, meta)
-        arrays.pop("metadata")
-        return cls(arrays, meta, path=path)
+        try:
+            fmt.validate(arrays, meta)
+            arrays.pop("metadata")
+            return cls(arrays, meta, path=path)
+        except AtlasModelError:
+            raise
+        except Exception as exc:  # defensive: a file must never crash the caller
+            raise ModelFormatError("<file>", f"could not be interpreted ({type(exc).__name__}: {exc})") from None
 
     def save(self, path: str | Path, compress: bool = True) -> None:
         fmt.write_npz(path, self.arrays, self.metadata, compress=compress)
