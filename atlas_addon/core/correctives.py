@@ -21,7 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotation import rot6d_feature
+from .rotation import rot6d, rot6d_feature
+
+_I6 = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
 
 __all__ = ["CorrectiveGroup", "CorrectiveNetwork", "CorrectiveState"]
 
@@ -123,6 +125,14 @@ class CorrectiveNetwork:
         """``(J, 3)`` Euler pose -> ``(F, 6)`` features of the feature joints."""
         return rot6d_feature(np.asarray(pose, dtype=np.float64)[self.feature_joints])
 
+    def features_from_rotations(self, rotations: np.ndarray) -> np.ndarray:
+        """``(J, 3, 3)`` local pose rotations (no rest rotation) -> ``(F, 6)`` features.
+
+        Lets callers that hold rotation matrices (e.g. Blender pose bones in any rotation mode)
+        skip the Euler conversion.
+        """
+        return rot6d(np.asarray(rotations, dtype=np.float64)[self.feature_joints]) - _I6
+
     def group_hidden(self, g: int, feats: np.ndarray) -> np.ndarray:
         grp = self.groups[g]
         return np.maximum(grp.w1 @ feats[grp.inputs].reshape(-1) + grp.b1, 0.0)
@@ -169,10 +179,11 @@ class CorrectiveState:
     def reset(self) -> None:
         self.__init__(self.net)
 
-    def update(self, pose: np.ndarray) -> bool:
-        """Bring the offsets up to date with ``pose``. Returns True when ``delta`` changed."""
+    def update(self, pose: np.ndarray | None = None, rotations: np.ndarray | None = None) -> bool:
+        """Bring the offsets up to date with ``pose`` (J, 3) Euler XYZ, or with ``rotations``
+        (J, 3, 3) local pose rotation matrices. Returns True when ``delta`` changed."""
         net = self.net
-        feats = net.features(pose)
+        feats = net.features(pose) if rotations is None else net.features_from_rotations(rotations)
         changed_inputs = np.nonzero(np.any(feats != self.features, axis=1))[0]
         self.last_groups_recomputed = 0
         self.last_changed = False

@@ -232,6 +232,31 @@ class Model:
             raise KeyError(f"model has no LOD named {name!r}")
         return tuple(np.asarray(self.arrays[fmt.lod_key(name, k)]) for k in ("faces", "vertices", "weights"))  # type: ignore[return-value]
 
+    def lod_vertices(self, name: str, vertices: np.ndarray) -> np.ndarray:
+        """Map full-resolution vertices (V, 3) onto LOD ``name`` (barycentric)."""
+        _, idx, w = self.lod(name)
+        return np.einsum("nk,nkc->nc", w.astype(np.float64), np.asarray(vertices, dtype=np.float64)[idx])
+
+    def hand_pca(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(joints (n,), mean (3n,), components (c, 3n)) of a hand-pose PCA block, or None."""
+        k = fmt.hand_key(side, "joints")
+        if k not in self.arrays:
+            return None
+        return (np.asarray(self.arrays[k], dtype=np.int64),
+                np.asarray(self.arrays[fmt.hand_key(side, "mean")], dtype=np.float64),
+                np.asarray(self.arrays[fmt.hand_key(side, "components")], dtype=np.float64))
+
+    def apply_hand_pca(self, params: Params, side: str, coefficients: np.ndarray) -> Params:
+        """Copy of ``params`` whose ``side`` hand joints take the pose mean + coefficients · components."""
+        block = self.hand_pca(side)
+        if block is None:
+            raise KeyError(f"model has no hand_pca_{side} block")
+        joints, mean, comps = block
+        c = np.asarray(coefficients, dtype=np.float64)
+        out = params.resolved(self)
+        out.pose[joints] = (mean + c @ comps[: c.size]).reshape(-1, 3)
+        return out
+
     # ------------------------------------------------------------------ presets and sampling
     @property
     def presets(self) -> dict[str, Params]:

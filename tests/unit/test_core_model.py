@@ -361,3 +361,26 @@ def test_mhr_synthetic_rig_unit_test():
     out = m.forward(Params(shape=[0.5], skeletal_attributes=[1.0]))
     assert np.allclose(out.joint_positions, [[1, 0, 0], [2, 0, 0]])
     assert np.allclose(out.vertices, [[1, 0.5, 0], [3, 1, 0]])
+
+
+def test_corrective_state_accepts_rotation_matrices(model):
+    net = model.correctives
+    rng = np.random.default_rng(12)
+    pose = rng.normal(0, 0.5, (model.num_joints, 3))
+    a, b = net.new_state(), net.new_state()
+    a.update(pose)
+    b.update(rotations=euler_xyz_to_matrix(pose))
+    assert np.abs(a.delta - b.delta).max() < 1e-9
+
+
+def test_lod_mapping_and_hand_pca(model):
+    out = model.forward(Params(pose=np.full((model.num_joints, 3), 0.1)))
+    lod = model.lod_vertices("half", out.vertices)
+    _, idx, _ = model.lod("half")
+    assert np.allclose(lod, out.vertices[idx[:, 0]])
+    arrays = dict(model.arrays)
+    arrays.update({"hand_pca_left_joints": np.array([8], np.int32), "hand_pca_left_mean": np.array([0.1, 0, 0]),
+                   "hand_pca_left_components": np.array([[0, 1.0, 0]])})
+    m = Model.from_arrays(arrays, model.metadata)
+    p = m.apply_hand_pca(Params(), "left", [0.5])
+    assert np.allclose(p.pose[8], [0.1, 0.5, 0])
