@@ -1,0 +1,221 @@
+"""Python API of the Blender layer (documented in docs/api.md, "Blender API").
+
+::
+
+    import bpy
+    from atlas_addon import api
+    rig = api.create_human(bpy.context, preset="average_female")
+    p = api.get_params(rig)
+    p.shape[0] = 1.5
+    p.pose = api.pose_preset(rig, "T_POSE")
+    api.set_params(rig, p)
+    verts = api.evaluated_vertices(rig)      # (V, 3) world space, == Model.forward(p, correctives=False)
+
+Every function takes the character's armature object (the mesh works too: its rig is used).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from .bridge import armature_io, mesh_io
+from .core import Model, Params
+from .core import rigplan as rp
+from .core.errors import AtlasError, AtlasModelError, ParamsError
+from .core.measure import Measurements, measure
+from .rig import builder, character
+
+__all__ = [
+    "create_human", "set_params", "get_params", "evaluated_vertices", "evaluated_joint_matrices",
+    "sample", "randomize", "apply_preset", "presets", "pose_preset", "measurements", "model_of", "body_of",
+    "find_characters", "rebuild_drivers", "reset_params", "AtlasError",
+]
+
+
+def _context_scene(context_or_scene):
+    if context_or_scene is None:
+        return bpy.context, bpy.context.scene
+    if isinstance(context_or_scene, bpy.types.Scene):
+        return bpy.context, context_or_scene
+    return context_or_scene, context_or_scene.scene
+
+
+def _resolve(model) -> tuple[Model, str]:
+    """(Model, path string to store on the character) from None / path / Model."""
+    if model is None:
+        return character.resolve_model(""), ""
+    if isinstance(model, Model):
+        if model.path is None:
+            raise AtlasModelError("a Model built in memory cannot be stored on a character: save it to an .npz "
+                                  "file (Model.save) and pass the path, or pass a Model loaded from a file")
+        return model, str(Path(model.path).resolve())
+    path = str(model)
+    return character.resolve_model(path), path
+
+
+def _rig(obj):
+    rig = character.rig_of(obj)
+    if rig is None:
+        raise AtlasError(f"'{getattr(obj, 'name', obj)}' is not an ATLAS character")
+    return rig
+
+
+def create_human(context_or_scene=None, preset: str | None = None, model=None, seed: int | None = None,
+                 name: str = "ATLAS", collection=None, params: Params | None = None,
+                 report: builder.BuildReport | None = None):
+    """Create a character and return its armature object.
+
+    preset : a name from ``Model.presets`` (None = the mean body)
+    model : None (built-in / preferences default), a model file path, or a :class:`Model` loaded from a file
+    seed : draw a random identity with this seed instead of a preset
+    params : full parameters to apply (overrides preset/seed)
+    """
+    context, scene = _context_scene(context_or_scene)
+    m, path = _resolve(model)
+    p = params
+    if p is None and seed is not None:
+        p = m.sample_params(seed)
+    elif p is None and preset:
+        table = m.presets
+        if preset not in table:
+            raise ParamsError(f"model '{m.name}' has no preset {preset!r} (presets: {', '.join(table) or 'none'})")
+        p = table[preset]
+    rig = builder.build_character(context, m, path, name=name, params=p, collection=collection, scene=scene,
+                                  report=report)
+    if preset and params is None and seed is None:
+        rig.atlas.preset = preset
+    if seed is not None:
+        rig.atlas.seed = int(seed)
+    return rig
+
+
+def model_of(armature) -> Model:
+    return character.model_for(_rig(armature))
+
+
+def body_of(armature):
+    return character.body_of(_rig(armature))
+
+
+def find_characters(scene=None) -> list:
+    return character.iter_rigs(scene or bpy.context.scene)
+
+
+def get_params(armature) -> Params:
+    """All parameters of a character (float32 precision, as stored by Blender)."""
+    return character.get_params(_rig(armature))
+
+
+def set_params(armature, params: Params | dict, pose: bool = True, transform: bool = True) -> None:
+    """Write all parameter fields (shape, expression, skeleton, attributes onto ``Object.atlas``;
+    pose onto the pose bones; global rotation/translation onto the armature object).
+    Shorter vectors are zero padded (``Params`` semantics)."""
+    if isinstance(params, dict):
+        params = Params.from_dict(params)
+    character.set_params(_rig(armature), params, pose=pose, transform=transform)
+
+
+def reset_params(armature, groups=("shape", "expression", "skeleton", "attributes", "pose")) -> None:
+    rig = _rig(armature)
+    p = character.get_params(rig)
+    for g in groups:
+        if g == "shape":
+            p.shape[:] = 0
+        elif g == "expression":
+            p.expression[:] = 0
+        elif g == "skeleton":
+            p.skeleton[:] = 0
+        elif g == "attributes":
+            p.skeletal_attributes[:] = 0
+        elif g == "pose":
+            p.pose[:] = 0
+        elif g == "transform":
+            p.global_rotation[:] = 0
+            p.global_translation[:] = 0
+        else:
+            raise ValueError(f"unknown parameter group {g!r}")
+    character.set_params(rig, p)
+
+
+def evaluated_vertices(armature, depsgraph=None, world: bool = True) -> np.ndarray:
+    """(V, 3) float64 vertices of the evaluated body mesh (drivers, shape keys, armature), world space."""
+    rig = _rig(armature)
+    body = character.body_of(rig)
+    if body is None:
+        raise AtlasError(f"'{rig.name}' has no body mesh")
+    dg = depsgraph or bpy.context.evaluated_depsgraph_get()
+    return mesh_io.evaluated_vertices(body, dg, world=world)
+
+
+def evaluated_joint_matrices(armature, depsgraph=None, world: bool = True) -> np.ndarray:
+    """(J, 4, 4) evaluated bone matrices in joint order (``matrix_world @ pose_bone.matrix``)."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    dg = depsgraph or bpy.context.evaluated_depsgraph_get()
+    ev = rig.evaluated_get(dg)
+    return armature_io.read_pose_matrices(ev, character.bone_order(rig, model), world=world)
+
+
+def presets(armature_or_model=None) -> dict[str, Params]:
+    if armature_or_model is None:
+        return character.resolve_model("").presets
+    if isinstance(armature_or_model, Model):
+        return armature_or_model.presets
+    return model_of(armature_or_model).presets
+
+
+def sample(armature, seed: int | None = None, temperature: float = 1.0) -> Params:
+    """A random identity (skeleton + shape latents) from the character's model prior (not applied)."""
+    return model_of(armature).sample_params(seed, temperature)
+
+
+def randomize(armature, seed: int | None = None, temperature: float = 1.0, keep_pose: bool = True) -> Params:
+    """Apply a random identity; expressions, attributes, pose and transform are kept."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    p = character.get_params(rig)
+    r = model.sample_params(seed, temperature).resolved(model)
+    p.skeleton, p.shape = r.skeleton, r.shape
+    if not keep_pose:
+        p.pose[:] = 0
+    character.set_params(rig, p, model)
+    if seed is not None:
+        rig.atlas.seed = int(seed)
+    rig.atlas.preset = ""
+    return p
+
+
+def apply_preset(armature, name: str) -> Params:
+    """Apply a named preset's identity (skeleton, shape, attribute offsets); pose/expression kept."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    table = model.presets
+    if name not in table:
+        raise ParamsError(f"model '{model.name}' has no preset {name!r} (presets: {', '.join(table) or 'none'})")
+    pr = table[name].resolved(model)
+    p = character.get_params(rig)
+    p.skeleton, p.shape, p.skeletal_attributes = pr.skeleton, pr.shape, pr.skeletal_attributes
+    character.set_params(rig, p, model)
+    rig.atlas.preset = name
+    return p
+
+
+def pose_preset(armature, kind: str = "T_POSE") -> np.ndarray:
+    """Pose (J, 3) of a preset (REST, A_POSE, T_POSE, DEMO) for the character's current skeleton (not applied)."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    return rp.pose_preset(model, character.get_params(rig, model), kind)
+
+
+def measurements(armature) -> Measurements:
+    """Height, arm span, leg length and shoulder width (m) from the character's skeleton."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    return measure(model, character.get_params(rig, model))
+
+
+def rebuild_drivers(armature) -> int:
+    return builder.rebuild_drivers(_rig(armature))

@@ -1,0 +1,69 @@
+"""Armature and parameter bulk data via foreach_get/foreach_set.
+
+Pose bones are addressed by joint index through :func:`bone_order` (Blender's pose-bone order
+follows its bone tree, not necessarily the model's joint order).
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+__all__ = ["bone_order", "write_pose_rotations", "read_pose_rotations", "read_pose_matrices",
+           "write_values", "read_values", "set_rotation_mode"]
+
+
+def bone_order(armature: bpy.types.Object, joint_names) -> np.ndarray:
+    """``perm`` with ``pose.bones[k]`` = joint ``perm[k]``. Raises KeyError for unknown bones."""
+    index = {n: i for i, n in enumerate(joint_names)}
+    return np.array([index[pb.name] for pb in armature.pose.bones], dtype=np.int64)
+
+
+def write_pose_rotations(armature: bpy.types.Object, pose: np.ndarray, order: np.ndarray) -> None:
+    """Euler XYZ (J, 3) onto the pose bones (``rotation_euler``); the caller tags the object."""
+    pose = np.asarray(pose, dtype=np.float64).reshape(-1, 3)
+    armature.pose.bones.foreach_set("rotation_euler", np.ascontiguousarray(pose[order], dtype=np.float32).reshape(-1))
+
+
+def read_pose_rotations(armature: bpy.types.Object, order: np.ndarray) -> np.ndarray:
+    n = len(armature.pose.bones)
+    buf = np.empty(n * 3, dtype=np.float32)
+    armature.pose.bones.foreach_get("rotation_euler", buf)
+    out = np.zeros((n, 3))
+    out[order] = buf.reshape(-1, 3)
+    return out
+
+
+def set_rotation_mode(armature: bpy.types.Object, mode: str = "XYZ") -> None:
+    for pb in armature.pose.bones:  # enum: no foreach access
+        pb.rotation_mode = mode
+
+
+def read_pose_matrices(armature_eval: bpy.types.Object, order: np.ndarray, world: bool = True) -> np.ndarray:
+    """(J, 4, 4) pose-bone matrices of an *evaluated* armature, in joint order; world space
+    (``matrix_world @ pose_bone.matrix``) by default."""
+    n = len(armature_eval.pose.bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    armature_eval.pose.bones.foreach_get("matrix", buf)
+    mats = np.empty((n, 4, 4))
+    mats[order] = buf.reshape(n, 4, 4).transpose(0, 2, 1)  # foreach layout is column-major
+    if world:
+        mats = np.array(armature_eval.matrix_world, dtype=np.float64) @ mats
+    return mats
+
+
+def write_values(collection, values: np.ndarray, prop: str = "value") -> None:
+    """Write a float per item of a collection (e.g. ``Object.atlas.shape``). No update callbacks
+    run: the caller tags the owner."""
+    vals = np.ascontiguousarray(values, dtype=np.float32).reshape(-1)
+    if vals.size != len(collection):
+        raise ValueError(f"{vals.size} values for {len(collection)} items")
+    if vals.size:
+        collection.foreach_set(prop, vals)
+
+
+def read_values(collection, prop: str = "value") -> np.ndarray:
+    out = np.empty(len(collection), dtype=np.float32)
+    if len(collection):
+        collection.foreach_get(prop, out)
+    return out.astype(np.float64)

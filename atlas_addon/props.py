@@ -1,0 +1,135 @@
+"""Typed PropertyGroups: the parameters of a character live on its armature object (``Object.atlas``).
+
+Parameters are collections of float items (Blender vector properties stop at 32 entries), one item
+per shape component / expression / skeleton latent / skeletal attribute, named after it, so driver
+paths are ``atlas.shape[i].value`` etc. (:data:`atlas_addon.core.driverplan.PARAM_PATHS`). Hard
+ranges equal the shape-key slider ranges so a driven key is never clamped; nothing is clamped to
+0..1. Editing a value tags the armature so its drivers (and the body's shape-key drivers)
+re-evaluate; bulk writes (``api.set_params``) tag once.
+
+Creation settings of the Create panel live on the scene (``Scene.atlas``), never on the WindowManager.
+"""
+
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
+                       PointerProperty, StringProperty)
+
+from .core import rigplan as _rp
+
+
+def _tag_owner(self, context):
+    owner = self.id_data
+    if owner is not None:
+        owner.update_tag()
+
+
+class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
+    value: FloatProperty(name="Value", description="Surface shape coefficient (unit variance)", default=0.0,
+                         min=_rp.SHAPE_RANGE[0], max=_rp.SHAPE_RANGE[1], soft_min=_rp.SHAPE_SOFT_RANGE[0],
+                         soft_max=_rp.SHAPE_SOFT_RANGE[1], precision=3, step=10, update=_tag_owner)
+
+
+class ATLAS_PG_expression_value(bpy.types.PropertyGroup):
+    value: FloatProperty(name="Value", description="Expression weight (0 = neutral, 1 = full)", default=0.0,
+                         min=_rp.EXPRESSION_RANGE[0], max=_rp.EXPRESSION_RANGE[1],
+                         soft_min=_rp.EXPRESSION_RANGE[0], soft_max=_rp.EXPRESSION_RANGE[1], precision=3, step=5,
+                         update=_tag_owner)
+
+
+class ATLAS_PG_latent_value(bpy.types.PropertyGroup):
+    value: FloatProperty(name="Value", description="Skeleton latent coefficient (unit variance)", default=0.0,
+                         min=_rp.LATENT_RANGE[0], max=_rp.LATENT_RANGE[1], soft_min=_rp.LATENT_SOFT_RANGE[0],
+                         soft_max=_rp.LATENT_SOFT_RANGE[1], precision=3, step=10, update=_tag_owner)
+
+
+class ATLAS_PG_attribute_value(bpy.types.PropertyGroup):
+    value: FloatProperty(name="Value",
+                         description="Direct skeletal attribute offset: length attributes are fractions of the "
+                                     "rest bone (0.1 = 10% longer), scale attributes log2 units (1 = twice as large)",
+                         default=0.0, min=_rp.ATTRIBUTE_RANGE[0], max=_rp.ATTRIBUTE_RANGE[1],
+                         soft_min=_rp.ATTRIBUTE_SOFT_RANGE[0], soft_max=_rp.ATTRIBUTE_SOFT_RANGE[1], precision=3,
+                         step=1, update=_tag_owner)
+    group: StringProperty(name="Group", description="Body region of the attribute")
+    kind: StringProperty(name="Kind", description="'length' or 'scale'")
+
+
+class ATLAS_PG_ui_group(bpy.types.PropertyGroup):
+    expanded: BoolProperty(name="Expanded", default=False)
+
+
+def _on_correctives(self, context):
+    from .rig import character
+
+    character.apply_corrective_flag(self.id_data)
+
+
+ROLE_ITEMS = [
+    ("NONE", "None", "Not part of an ATLAS character"),
+    ("RIG", "Rig", "The armature of an ATLAS character (holds its parameters)"),
+    ("BODY", "Body", "The body mesh of an ATLAS character"),
+]
+
+
+class ATLAS_PG_character(bpy.types.PropertyGroup):
+    role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
+    model_path: StringProperty(name="Model File", subtype="FILE_PATH",
+                               description="ATLAS model file (.npz) of this character; empty = the built-in body")
+    model_name: StringProperty(name="Model", description="Name of the model the character was built from")
+    fingerprint: StringProperty(name="Fingerprint", description="Rig fingerprint of the model at build time")
+    shape: CollectionProperty(type=ATLAS_PG_shape_value)
+    expression: CollectionProperty(type=ATLAS_PG_expression_value)
+    skeleton: CollectionProperty(type=ATLAS_PG_latent_value)
+    attributes: CollectionProperty(type=ATLAS_PG_attribute_value)
+    correctives: BoolProperty(name="Pose Correctives", default=True, update=_on_correctives,
+                              description="Apply the model's pose-corrective shapes")
+    has_correctives: BoolProperty(name="Has Correctives", default=False,
+                                  description="The model ships pose correctives")
+    body: PointerProperty(type=bpy.types.Object, name="Body", description="The character's body mesh")
+    preset: StringProperty(name="Preset", description="Last preset applied")
+    seed: IntProperty(name="Seed", default=0, description="Seed of the last random identity")
+    show_all_shapes: BoolProperty(name="Show All", default=False, description="Show every surface shape slider")
+    attribute_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
+    expression_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
+
+
+_PRESET_ITEMS: dict[str, list] = {}
+
+
+def _preset_items(self, context):
+    from .rig import character
+
+    path = self.model_path
+    items = _PRESET_ITEMS.get(path)
+    if items is None:
+        names = character.preset_names_for(path)
+        items = [("NONE", "Mean Body", "The model's mean body (all parameters zero)")]
+        items += [(n, n.replace("_", " ").title(), f"Preset '{n}'") for n in names]
+        _PRESET_ITEMS[path] = items  # keep a reference: Blender requires it for dynamic enums
+    return items
+
+
+def clear_preset_cache() -> None:
+    _PRESET_ITEMS.clear()
+
+
+def _on_scene_model_path(self, context):
+    clear_preset_cache()
+
+
+class ATLAS_PG_scene(bpy.types.PropertyGroup):
+    model_path: StringProperty(name="Model File", subtype="FILE_PATH", update=_on_scene_model_path,
+                               description="Model file for new characters; empty = the built-in body")
+    preset: EnumProperty(name="Preset", items=_preset_items, description="Identity of new characters")
+    use_random: BoolProperty(name="Random", default=False, description="Draw a random identity from the model prior")
+    seed: IntProperty(name="Seed", default=0, min=0, description="Random seed")
+
+
+PROPERTY_CLASSES = (
+    ATLAS_PG_shape_value,
+    ATLAS_PG_expression_value,
+    ATLAS_PG_latent_value,
+    ATLAS_PG_attribute_value,
+    ATLAS_PG_ui_group,
+    ATLAS_PG_character,
+    ATLAS_PG_scene,
+)

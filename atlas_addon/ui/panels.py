@@ -1,0 +1,271 @@
+"""The ATLAS sidebar tab. ``draw`` only reads: it uses ``self.layout`` and ``context`` and nothing else,
+never writes data and never raises (a broken model shows a message). Measurements are cached by a
+hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_get`` calls."""
+
+import bpy
+
+from ..bridge import armature_io
+from ..core import Params
+from ..core import rigplan as rp
+from ..core.measure import measure
+from ..log import get_logger, log_once
+from ..rig import character
+
+log = get_logger(__name__)
+
+DEFAULT_SHAPE_SLIDERS = 10
+
+
+def clear_caches() -> None:
+    pass  # measurement caches live in core.measure (keyed by model); nothing per object here
+
+
+def _prefs():
+    from .. import preferences
+
+    return preferences.get_preferences()
+
+
+def _model_or_message(rig):
+    """(model, None) or (None, message) without raising."""
+    try:
+        return character.model_for(rig), None
+    except Exception as exc:  # noqa: BLE001 - draw code must never raise
+        log_once(log, f"model:{rig.name}:{exc}", f"ATLAS: cannot load the model of '{rig.name}': {exc}")
+        return None, str(exc)
+
+
+class _AtlasPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "ATLAS"
+
+
+class _CharacterPanel(_AtlasPanel):
+    bl_parent_id = "ATLAS_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return character.active_rig(context) is not None
+
+
+class ATLAS_PT_main(_AtlasPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_main"
+    bl_label = "ATLAS"
+
+    def draw(self, context):
+        layout = self.layout
+        rig = character.active_rig(context)
+        if rig is None:
+            layout.label(text="No ATLAS character selected", icon="INFO")
+            rigs = character.iter_rigs(context.scene)
+            for r in rigs[:20]:
+                op = layout.operator("atlas.select_character", text=r.name, icon="ARMATURE_DATA")
+                op.name = r.name
+            return
+        a = rig.atlas
+        row = layout.row()
+        row.label(text=rig.name, icon="ARMATURE_DATA")
+        row.label(text=a.model_name or "built-in body")
+        model, msg = _model_or_message(rig)
+        if model is None:
+            box = layout.box()
+            box.label(text="Model not available:", icon="ERROR")
+            box.label(text=msg[:120])
+            box.prop(a, "model_path")
+            return
+        if character.fingerprint_mismatch(rig, model):
+            box = layout.box()
+            box.label(text="Model file changed since this character was built", icon="ERROR")
+            box.operator("atlas.rebuild_drivers", icon="FILE_REFRESH")
+        prefs = _prefs()
+        if prefs is not None and prefs.show_debug:
+            col = layout.column(align=True)
+            col.label(text=f"Fingerprint {a.fingerprint}")
+            col.operator("atlas.rebuild_drivers", icon="FILE_REFRESH")
+
+
+class ATLAS_PT_create(_AtlasPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_create"
+    bl_label = "Create"
+    bl_parent_id = "ATLAS_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.atlas
+        col = layout.column()
+        col.prop(s, "model_path", text="Model")
+        col.prop(s, "use_random")
+        if s.use_random:
+            col.prop(s, "seed")
+        else:
+            col.prop(s, "preset")
+        op = col.operator("atlas.add_human", text="Add Human", icon="ADD")
+        op.use_scene_settings = True
+        rig = character.active_rig(context)
+        if rig is not None:
+            box = layout.box()
+            box.label(text=f"Identity of '{rig.name}'")
+            row = box.row(align=True)
+            op = row.operator("atlas.randomize", text="Random", icon="FILE_REFRESH")
+            op.seed = s.seed
+            if not s.use_random and s.preset not in ("", "NONE"):
+                op = row.operator("atlas.apply_preset", text="Apply Preset", icon="IMPORT")
+                op.name = s.preset
+
+
+class ATLAS_PT_body(_CharacterPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_body"
+    bl_label = "Body"
+
+    def draw(self, context):
+        layout = self.layout
+        a = character.active_rig(context).atlas
+        prefs = _prefs()
+        n_show = prefs.shape_sliders if prefs is not None else DEFAULT_SHAPE_SLIDERS
+        header = layout.row()
+        header.label(text=f"Surface shape ({len(a.shape)})")
+        op = header.operator("atlas.reset_params", text="", icon="LOOP_BACK")
+        op.group = "SHAPE"
+        col = layout.column(align=True)
+        shown = a.shape if a.show_all_shapes else list(a.shape)[:n_show]
+        for item in shown:
+            col.prop(item, "value", text=item.name, slider=True)
+        if len(a.shape) > n_show:
+            layout.prop(a, "show_all_shapes", text=f"Show all {len(a.shape)}" if not a.show_all_shapes else "Show fewer",
+                        toggle=True)
+
+
+def _group_box(layout, ui_item, title: str, count: int, reset_group: str):
+    box = layout.box()
+    row = box.row()
+    row.prop(ui_item, "expanded", text="", emboss=False,
+             icon="TRIA_DOWN" if ui_item.expanded else "TRIA_RIGHT")
+    row.label(text=f"{title.title()} ({count})")
+    op = row.operator("atlas.reset_params", text="", icon="LOOP_BACK")
+    op.group = reset_group
+    op.name = ui_item.name
+    return box
+
+
+class ATLAS_PT_skeleton(_CharacterPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_skeleton"
+    bl_label = "Skeleton"
+
+    def draw(self, context):
+        layout = self.layout
+        a = character.active_rig(context).atlas
+        row = layout.row()
+        row.label(text=f"Skeleton latents ({len(a.skeleton)})")
+        op = row.operator("atlas.reset_params", text="", icon="LOOP_BACK")
+        op.group = "SKELETON"
+        col = layout.column(align=True)
+        for item in a.skeleton:
+            col.prop(item, "value", text=item.name.replace("skeleton_", "Latent "), slider=True)
+        layout.separator()
+        row = layout.row()
+        row.label(text=f"Attributes ({len(a.attributes)})")
+        op = row.operator("atlas.reset_params", text="", icon="LOOP_BACK")
+        op.group = "ATTRIBUTES"
+        by_group: dict[str, list] = {}
+        for item in a.attributes:
+            by_group.setdefault(item.group, []).append(item)
+        for ui in a.attribute_groups_ui:
+            items = by_group.get(ui.name, [])
+            box = _group_box(layout, ui, ui.name or "other", len(items), "ATTRIBUTE_GROUP")
+            if ui.expanded:
+                col = box.column(align=True)
+                for item in items:
+                    label = item.name + (" (log2)" if item.kind == "scale" else "")
+                    col.prop(item, "value", text=label, slider=True)
+
+
+class ATLAS_PT_face(_CharacterPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_face"
+    bl_label = "Face"
+
+    @classmethod
+    def poll(cls, context):
+        rig = character.active_rig(context)
+        return rig is not None and len(rig.atlas.expression) > 0
+
+    def draw(self, context):
+        layout = self.layout
+        a = character.active_rig(context).atlas
+        row = layout.row()
+        row.label(text=f"Expressions ({len(a.expression)})")
+        op = row.operator("atlas.reset_params", text="", icon="LOOP_BACK")
+        op.group = "EXPRESSION"
+        by_group: dict[str, list] = {}
+        for item in a.expression:
+            by_group.setdefault(rp.expression_group(item.name), []).append(item)
+        for ui in a.expression_groups_ui:
+            items = by_group.get(ui.name, [])
+            box = _group_box(layout, ui, ui.name, len(items), "EXPRESSION_GROUP")
+            if ui.expanded:
+                col = box.column(align=True)
+                for item in items:
+                    col.prop(item, "value", text=item.name, slider=True)
+
+
+class ATLAS_PT_measurements(_CharacterPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_measurements"
+    bl_label = "Measurements"
+
+    def draw(self, context):
+        layout = self.layout
+        rig = character.active_rig(context)
+        model, msg = _model_or_message(rig)
+        if model is None:
+            layout.label(text="Model not available", icon="ERROR")
+            return
+        a = rig.atlas
+        try:
+            p = Params(skeleton=armature_io.read_values(a.skeleton),
+                       skeletal_attributes=armature_io.read_values(a.attributes))
+            m = measure(model, p).cm()
+        except Exception as exc:  # noqa: BLE001 - draw code must never raise
+            log_once(log, f"measure:{rig.name}", f"ATLAS: measurements failed for '{rig.name}': {exc}")
+            layout.label(text="Measurements unavailable", icon="ERROR")
+            return
+        col = layout.column(align=True)
+        for key, label in (("height", "Height"), ("arm_span", "Arm span"), ("leg_length", "Leg length"),
+                           ("shoulder_width", "Shoulder width")):
+            row = col.row()
+            row.label(text=label)
+            row.label(text=f"{m[key]:.1f} cm")
+
+
+class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_pose"
+    bl_label = "Pose"
+
+    def draw(self, context):
+        layout = self.layout
+        rig = character.active_rig(context)
+        row = layout.row(align=True)
+        for kind, text in (("REST", "Rest"), ("A_POSE", "A-Pose"), ("T_POSE", "T-Pose")):
+            op = row.operator("atlas.pose_preset", text=text)
+            op.kind = kind
+        row = layout.row(align=True)
+        op = row.operator("atlas.pose_preset", text="Demo Pose", icon="POSE_HLT")
+        op.kind = "DEMO"
+        row.operator("atlas.clear_pose", text="Zero Pose", icon="LOOP_BACK")
+        a = rig.atlas
+        if a.has_correctives:
+            layout.prop(a, "correctives")
+        else:
+            sub = layout.row()
+            sub.enabled = False
+            sub.label(text="No pose correctives in this model")
+
+
+PANEL_CLASSES = (
+    ATLAS_PT_main,
+    ATLAS_PT_create,
+    ATLAS_PT_body,
+    ATLAS_PT_skeleton,
+    ATLAS_PT_face,
+    ATLAS_PT_measurements,
+    ATLAS_PT_pose,
+)

@@ -1,0 +1,79 @@
+"""Blender tests on the bpy module: the add-on is registered once at import (shared by the whole
+session); an autouse fixture gives every test an empty file. Tests run on the synthetic test model
+(saved to a temporary .npz, so the model-file path is always exercised) and on the built-in default
+body. If the default body file is missing the default-body cases are SKIPPED WITH A LOUD REASON
+(set ATLAS_REQUIRE_DEFAULT=1 to make them fail instead): the default body is meant to be committed.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import atlas_addon  # noqa: E402
+from atlas_addon.core import Params, load_model  # noqa: E402
+from atlas_addon.core.model import default_model_path  # noqa: E402
+from atlas_addon.core.testing import make_test_model  # noqa: E402
+from atlas_addon.operators import base as op_base  # noqa: E402
+
+atlas_addon.register()
+op_base.RERAISE = True  # operators re-raise in tests (the reporting path is tested explicitly)
+
+DEFAULT_MISSING = ("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz is not built yet; "
+                   "default-body cases skipped (ATLAS_REQUIRE_DEFAULT=1 turns this into a failure)")
+
+
+@pytest.fixture(scope="session")
+def test_model_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("models") / "atlas_test_model.npz"
+    make_test_model().save(path)
+    return str(path)
+
+
+def _default_path_or_skip():
+    path = default_model_path()
+    if not path.is_file():
+        if os.environ.get("ATLAS_REQUIRE_DEFAULT") == "1":
+            pytest.fail(DEFAULT_MISSING)
+        pytest.skip(DEFAULT_MISSING)
+    return str(path)
+
+
+@pytest.fixture(params=["test_model", "default_body"])
+def model_path(request, test_model_path):
+    """Path of each model the Blender layer is checked on."""
+    if request.param == "default_body":
+        return _default_path_or_skip()
+    return test_model_path
+
+
+@pytest.fixture
+def model(model_path):
+    return load_model(model_path)
+
+
+@pytest.fixture(autouse=True)
+def empty_file():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    yield
+    op_base.RERAISE = True
+
+
+def random_params(model, rng, pose_scale=0.4) -> Params:
+    """Random parameters covering every field (within the property ranges)."""
+    return Params(
+        shape=rng.normal(0, 1.5, model.num_shape),
+        expression=rng.uniform(-0.2, 1.2, model.num_expression),
+        skeleton=rng.normal(0, 1.2, model.num_skeleton),
+        skeletal_attributes=rng.normal(0, 0.12, model.num_attributes),
+        pose=rng.normal(0, pose_scale, (model.num_joints, 3)),
+        global_rotation=rng.normal(0, 0.6, 3),
+        global_translation=rng.normal(0, 1.0, 3),
+    )
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

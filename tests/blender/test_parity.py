@@ -1,0 +1,68 @@
+"""The Blender rig reproduces Model.forward (correctives off; the corrective key is all zero)."""
+
+import numpy as np
+
+from atlas_addon import api
+from atlas_addon.core import Params
+from conftest import random_params
+
+N_SETS = 20
+TOL = 1e-5  # m (vertices) and matrix entries
+
+
+def test_rest_matches(model_path, model):
+    import bpy
+
+    rig = api.create_human(bpy.context, model=model_path)
+    out = model.forward(Params(), correctives=False)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=TOL)
+    np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=TOL)
+
+
+def test_random_parameter_sets(model_path, model, rng):
+    import bpy
+
+    rig = api.create_human(bpy.context, model=model_path)
+    worst_v = worst_m = 0.0
+    for i in range(N_SETS):
+        p = random_params(model, rng)
+        if i % 4 == 0:  # some sets with only skeleton parameters, some with a straight pose
+            p.shape[:] = 0
+            p.expression[:] = 0
+        if i % 5 == 1:
+            p.pose[:] = 0
+        api.set_params(rig, p)
+        stored = api.get_params(rig)  # float32 as Blender stores it
+        assert stored.allclose(p, atol=1e-6)
+        out = model.forward(stored, correctives=False)
+        dv = np.abs(api.evaluated_vertices(rig) - out.vertices).max()
+        dm = np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max()
+        worst_v, worst_m = max(worst_v, dv), max(worst_m, dm)
+        assert dv <= TOL, f"set {i}: vertex error {dv:.3g} m"
+        assert dm <= TOL, f"set {i}: bone matrix error {dm:.3g}"
+    print(f"parity over {N_SETS} sets: vertices {worst_v:.2e} m, bone matrices {worst_m:.2e}")
+
+
+def test_extreme_but_valid_values(model_path, model):
+    import bpy
+
+    rig = api.create_human(bpy.context, model=model_path)
+    p = Params(shape=np.full(model.num_shape, 5.0), expression=np.full(model.num_expression, 1.5),
+               skeleton=np.full(model.num_skeleton, -3.0), skeletal_attributes=np.full(model.num_attributes, 0.3))
+    api.set_params(rig, p)
+    out = model.forward(api.get_params(rig), correctives=False)
+    assert np.abs(api.evaluated_vertices(rig) - out.vertices).max() <= TOL
+    assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= TOL
+
+
+def test_small_driver_values_are_exact(model_path, model):
+    """Blender 5.0's default driver curve would zero values in (0, 1e-4]: tiny parameters must work."""
+    import bpy
+
+    rig = api.create_human(bpy.context, model=model_path)
+    p = Params(skeleton=np.full(model.num_skeleton, 1e-3), skeletal_attributes=np.full(model.num_attributes, 2e-4),
+               shape=np.full(model.num_shape, 3e-5))
+    api.set_params(rig, p)
+    out = model.forward(api.get_params(rig), correctives=False)
+    assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= 1e-6
+    assert np.abs(api.evaluated_vertices(rig) - out.vertices).max() <= 1e-6
