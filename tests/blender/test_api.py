@@ -1,0 +1,116 @@
+"""atlas_addon.api: create, get/set, evaluation, presets, sampling, measurements, errors."""
+
+import bpy
+import numpy as np
+import pytest
+
+from atlas_addon import api
+from atlas_addon.core import Params, load_model
+from atlas_addon.core.errors import AtlasError, AtlasModelError, ParamsError
+from atlas_addon.core.measure import measure
+from atlas_addon.core.testing import make_test_model
+from conftest import random_params
+
+
+def test_get_set_round_trip(model_path, model, rng):
+    rig = api.create_human(bpy.context, model=model_path)
+    p = random_params(model, rng)
+    api.set_params(rig, p)
+    q = api.get_params(rig)
+    assert q.allclose(p, atol=1e-6)
+    assert np.allclose(np.array(rig.rotation_euler), p.global_rotation, atol=1e-6)
+    assert np.allclose(np.array(rig.location), p.global_translation, atol=1e-6)
+    api.set_params(rig, q.to_dict())  # dicts work too
+    assert api.get_params(rig).allclose(q, atol=0)
+
+
+def test_short_vectors_are_zero_padded_and_long_ones_rejected(test_model_path):
+    rig = api.create_human(bpy.context, model=test_model_path)
+    api.set_params(rig, Params(shape=[1.0]))
+    p = api.get_params(rig)
+    assert p.shape[0] == 1.0 and not p.shape[1:].any()
+    with pytest.raises(ParamsError):
+        api.set_params(rig, Params(shape=np.ones(99)))
+
+
+def test_pose_in_other_rotation_modes_is_read_back(test_model_path):
+    rig = api.create_human(bpy.context, model=test_model_path)
+    model = api.model_of(rig)
+    pb = rig.pose.bones[model.joint_names[7]]
+    pb.rotation_mode = "QUATERNION"
+    from mathutils import Euler
+
+    pb.rotation_quaternion = Euler((0.3, -0.2, 0.5), "XYZ").to_quaternion()
+    rig.update_tag()
+    p = api.get_params(rig)
+    np.testing.assert_allclose(p.pose[7], [0.3, -0.2, 0.5], atol=1e-6)
+    out = model.forward(p, correctives=False)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
+
+
+def test_model_argument_forms(test_model_path, tmp_path):
+    m = load_model(test_model_path)
+    rig = api.create_human(bpy.context, model=m)  # a Model loaded from a file
+    assert rig.atlas.model_path.endswith("atlas_test_model.npz")
+    assert api.model_of(rig).num_joints == m.num_joints
+    with pytest.raises(AtlasModelError, match="in memory"):
+        api.create_human(bpy.context, model=make_test_model())
+    with pytest.raises(AtlasError):
+        api.create_human(bpy.context, model=str(tmp_path / "nope.npz"))
+
+
+def test_presets_sampling_measurements(test_model_path):
+    rig = api.create_human(bpy.context, model=test_model_path, preset="tall")
+    model = api.model_of(rig)
+    assert set(api.presets(rig)) == {"tall", "short"}
+    np.testing.assert_allclose(api.get_params(rig).skeleton, model.presets["tall"].resolved(model).skeleton)
+    a, b = api.sample(rig, seed=4), api.sample(rig, seed=4)
+    assert a.allclose(b) and not a.allclose(api.sample(rig, seed=5))
+    api.randomize(rig, seed=4)
+    np.testing.assert_allclose(api.get_params(rig).shape, a.shape, atol=1e-6)
+    assert rig.atlas.seed == 4 and rig.atlas.preset == ""
+    m = api.measurements(rig)
+    assert m == measure(model, api.get_params(rig))
+    assert 1.0 < m.height < 2.5
+    api.apply_preset(rig, "short")
+    short = api.measurements(rig).height
+    api.apply_preset(rig, "tall")
+    assert short < api.measurements(rig).height
+    with pytest.raises(ParamsError):
+        api.apply_preset(rig, "nope")
+    with pytest.raises(ParamsError):
+        api.create_human(bpy.context, model=test_model_path, preset="nope")
+    rig2 = api.create_human(bpy.context, model=test_model_path, seed=9)
+    np.testing.assert_allclose(api.get_params(rig2).skeleton, model.sample_params(9).skeleton, atol=1e-6)
+
+
+def test_scene_argument_and_collection(test_model_path):
+    scene = bpy.context.scene
+    coll = bpy.data.collections.new("people")
+    scene.collection.children.link(coll)
+    rig = api.create_human(scene, model=test_model_path, collection=coll, name="Person")
+    assert rig.name == "Person" and rig.name in coll.objects and api.body_of(rig).name in coll.objects
+
+
+def test_evaluated_vertices_object_space(test_model_path):
+    rig = api.create_human(bpy.context, model=test_model_path)
+    api.set_params(rig, Params(global_translation=[1.0, 0.0, 0.0]))
+    w = api.evaluated_vertices(rig)
+    o = api.evaluated_vertices(rig, world=False)
+    np.testing.assert_allclose(w - o, np.tile([1.0, 0.0, 0.0], (w.shape[0], 1)), atol=1e-6)
+
+
+def test_non_characters_are_rejected():
+    ob = bpy.data.objects.new("x", None)
+    bpy.context.scene.collection.objects.link(ob)
+    with pytest.raises(AtlasError, match="not an ATLAS character"):
+        api.get_params(ob)
+
+
+def test_pose_preset_does_not_apply(test_model_path):
+    rig = api.create_human(bpy.context, model=test_model_path)
+    pose = api.pose_preset(rig, "T_POSE")
+    assert pose.any() and not api.get_params(rig).pose.any()
+    api.reset_params(rig, ("pose",))
+    with pytest.raises(ValueError):
+        api.reset_params(rig, ("wings",))

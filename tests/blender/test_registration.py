@@ -1,0 +1,93 @@
+"""Register/unregister cleanliness; works after read_factory_settings and after save + reopen."""
+
+import bpy
+import numpy as np
+import pytest
+
+import atlas_addon
+from atlas_addon import api, registration
+from atlas_addon.core import Params
+from conftest import random_params
+
+
+def _state():
+    return {
+        "classes": sorted(c.__name__ for c in registration.CLASSES if hasattr(bpy.types, c.__name__)
+                          or getattr(c, "is_registered", False)),
+        "object_prop": hasattr(bpy.types.Object, "atlas"),
+        "scene_prop": hasattr(bpy.types.Scene, "atlas"),
+        "ops": sorted(n for n in dir(bpy.ops.atlas) if not n.startswith("_")),
+        "handlers": [fn.__name__ for lst, fn in registration.HANDLERS if fn in lst],
+        "load_post": len(bpy.app.handlers.load_post),
+    }
+
+
+def test_register_unregister_register_leaves_no_leftovers():
+    registered = _state()
+    assert registered["object_prop"] and registered["scene_prop"]
+    assert "add_human" in registered["ops"] and registered["handlers"]
+    assert all(getattr(c, "is_registered", False) for c in registration.CLASSES)
+    try:
+        atlas_addon.unregister()
+        gone = _state()
+        assert not gone["object_prop"] and not gone["scene_prop"]
+        assert not any(getattr(c, "is_registered", False) for c in registration.CLASSES)
+        assert gone["handlers"] == [] and gone["load_post"] == registered["load_post"] - len(registration.HANDLERS)
+        assert not hasattr(bpy.types, "ATLAS_PT_main")
+        atlas_addon.unregister()  # a second unregister is a no-op
+    finally:
+        atlas_addon.register()
+    again = _state()
+    assert again == registered
+    atlas_addon.register()  # a second register is a no-op
+    assert _state() == registered
+
+
+def test_works_after_factory_settings(test_model_path):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert hasattr(bpy.types.Object, "atlas") and registration._on_load_post in bpy.app.handlers.load_post
+    rig = api.create_human(bpy.context, model=test_model_path)
+    model = api.model_of(rig)
+    api.set_params(rig, Params(skeleton=[1.0], shape=[1.0]))
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=False).vertices, atol=1e-5)
+
+
+def test_save_and_reopen(model_path, model, rng, tmp_path):
+    rig = api.create_human(bpy.context, model=model_path, name="Saved")
+    p = random_params(model, rng)
+    api.set_params(rig, p)
+    stored = api.get_params(rig)
+    path = str(tmp_path / "character.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert "Saved" not in bpy.data.objects
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rig = bpy.data.objects["Saved"]
+    assert rig.atlas.role == "RIG" and rig.atlas.body is not None
+    again = api.get_params(rig)
+    assert again.allclose(stored, atol=0.0)
+    out = model.forward(again, correctives=False)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
+    # drivers still evaluate after the reload: change a parameter through the UI path
+    rig.atlas.skeleton[0].value = -1.5
+    rig.atlas.shape[0].value = 2.5
+    out = model.forward(api.get_params(rig), correctives=False)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
+    np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
+    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in rig.animation_data.drivers)
+
+
+def test_load_post_handler_is_persistent_and_cheap(test_model_path, tmp_path):
+    path = str(tmp_path / "empty.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert registration._on_load_post in bpy.app.handlers.load_post
+    registration._on_load_post(None)  # callable directly, never raises
+
+
+@pytest.mark.parametrize("mode", ["use_empty", "startup"])
+def test_homefile_variants(test_model_path, mode):
+    bpy.ops.wm.read_homefile(use_empty=(mode == "use_empty"))
+    rig = api.create_human(bpy.context, model=test_model_path)
+    assert api.evaluated_vertices(rig).shape == (api.model_of(rig).num_vertices, 3)

@@ -1,0 +1,105 @@
+"""The built rig equals its plan: bones, rest frames, collections, mesh, vertex groups, shape keys."""
+
+import bpy
+import numpy as np
+
+from atlas_addon import api
+from atlas_addon.bridge import mesh_io
+from atlas_addon.core import rigplan as rp
+from atlas_addon.rig import character
+
+
+def _build(model_path):
+    rig = api.create_human(bpy.context, model=model_path)
+    return rig, character.body_of(rig)
+
+
+def test_armature(model_path, model):
+    rig, _ = _build(model_path)
+    plan = rp.plan_rig(model)
+    arm = rig.data
+    assert [b.name for b in arm.bones] and {b.name for b in arm.bones} == set(model.joint_names)
+    assert len(arm.bones) == model.num_joints
+    for spec in plan.bones:
+        b = arm.bones[spec.name]
+        assert (b.parent.name if b.parent else None) == spec.parent
+        np.testing.assert_allclose(np.array(b.matrix_local), model.joint_rest_matrices[spec.index], atol=2e-6)
+        assert abs(b.length - spec.length) < 1e-5
+        assert not b.use_connect and b.inherit_scale == "FULL" and b.use_deform and b.use_local_location
+        assert [c.name for c in b.collections] == [spec.collection]
+        assert rig.pose.bones[spec.name].rotation_mode == "XYZ"
+    assert {c.name for c in arm.collections_all} <= set(rp.BONE_COLLECTIONS)
+    assert rig.rotation_mode == "XYZ"
+    assert rig.atlas.role == "RIG" and rig.atlas.fingerprint == plan.fingerprint
+
+
+def test_body_mesh(model_path, model):
+    rig, body = _build(model_path)
+    me = body.data
+    assert body.parent == rig and body.atlas.role == "BODY" and rig.atlas.body == body
+    assert np.allclose(np.array(body.matrix_parent_inverse), np.eye(4))
+    assert len(me.vertices) == model.num_vertices
+    sizes, corners, uvs = rp.mesh_topology(model)
+    assert len(me.polygons) == sizes.size and len(me.loops) == corners.size
+    got = np.empty(corners.size, dtype=np.int32)
+    me.loops.foreach_get("vertex_index", got)
+    np.testing.assert_array_equal(got, corners)
+    if uvs is not None:
+        uv = np.empty(corners.size * 2, dtype=np.float32)
+        me.uv_layers.active.uv.foreach_get("vector", uv)
+        np.testing.assert_allclose(uv.reshape(-1, 2), uvs, atol=1e-7)
+    smooth = np.empty(len(me.polygons), dtype=bool)
+    me.polygons.foreach_get("use_smooth", smooth)
+    assert smooth.all()
+    (mod,) = body.modifiers
+    assert mod.type == "ARMATURE" and mod.object == rig
+    assert mod.use_vertex_groups and not mod.use_bone_envelopes and not mod.use_deform_preserve_volume
+
+
+def test_vertex_groups_are_the_skin_weights(model_path, model):
+    _, body = _build(model_path)
+    assert [g.name for g in body.vertex_groups] == model.joint_names
+    w = mesh_io.read_vertex_weights(body)
+    np.testing.assert_allclose(w, model._dense_skin, atol=1e-7)
+
+
+def test_shape_keys(model_path, model):
+    _, body = _build(model_path)
+    plan = rp.plan_mesh(model)
+    kbs = body.data.shape_keys.key_blocks
+    assert [k.name for k in kbs] == [k.name for k in plan.shape_keys]
+    assert body.data.shape_keys.use_relative
+    for spec in plan.shape_keys:
+        kb = kbs[spec.name]
+        assert (kb.slider_min, kb.slider_max) == (spec.slider_min, spec.slider_max)
+        co = mesh_io.read_shape_key_coordinates(body.data, spec.name)
+        np.testing.assert_allclose(co, rp.shape_key_coordinates(model, spec), atol=1e-6)
+    corr = kbs[rp.CORRECTIVE_KEY]
+    assert corr.value == 1.0 and corr.lock_shape
+    np.testing.assert_array_equal(mesh_io.read_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY),
+                                  mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY))
+    assert corr.mute == (not model.has_correctives)
+
+
+def test_parameter_collections(model_path, model):
+    rig, _ = _build(model_path)
+    a = rig.atlas
+    assert len(a.shape) == model.num_shape and len(a.expression) == model.num_expression
+    assert len(a.skeleton) == model.num_skeleton and len(a.attributes) == model.num_attributes
+    assert [it.name for it in a.attributes] == model.attribute_names
+    assert [it.kind for it in a.attributes] == model.attribute_kinds
+    assert [g.name for g in a.attribute_groups_ui] == list(dict.fromkeys(it.group for it in a.attributes))
+    assert a.has_correctives == model.has_correctives
+
+
+def test_corrective_hook_writes_offsets(model_path, model):
+    rig, body = _build(model_path)
+    rig.atlas.has_correctives = True  # the hook must work even before a model has correctives
+    rig.atlas.correctives = True
+    offsets = np.zeros((model.num_vertices, 3), dtype=np.float32)
+    offsets[:, 2] = 0.01
+    character.write_corrective_offsets(rig, offsets)
+    v0 = api.evaluated_vertices(rig)
+    rig.atlas.correctives = False  # mutes the key
+    v1 = api.evaluated_vertices(rig)
+    assert np.abs((v0 - v1)[:, 2] - 0.01).max() < 1e-5  # rest pose: an offset is a translation
