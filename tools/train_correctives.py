@@ -1,0 +1,109 @@
+#!/usr/bin/env python
+"""Train the sparse non-linear pose correctives of a model against the reference deformation.
+
+One deterministic command (numpy only)::
+
+    .venv/bin/python tools/train_correctives.py --model atlas_addon/data/atlas_default.npz \
+        --out atlas_addon/data/atlas_default.npz
+
+reads the model, replaces its ``correctives`` block with the trained network, records settings,
+seed, hashes, date and metrics in ``metadata["correctives"]`` and writes the file with
+``model_format.write_npz``. ``--test-model`` trains on the synthetic test humanoid instead.
+See docs/correctives.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from atlas_addon.core import model_format as fmt  # noqa: E402
+from atlas_addon.core.model import Model  # noqa: E402
+from atlas_addon.core.testing import make_test_model  # noqa: E402
+from tools.correctives.pipeline import train_correctives, with_correctives  # noqa: E402
+from tools.correctives.reference import ReferenceSettings  # noqa: E402
+from tools.correctives.report import compute_metrics, format_metrics  # noqa: E402
+from tools.correctives.training import TrainSettings  # noqa: E402
+
+
+def summary_metrics(m: dict) -> dict:
+    """The compact part of the report stored in the metadata."""
+    return {
+        "holdout_poses": m["holdout_poses"],
+        "regions": {k: {"lbs_mean_mm": round(v["lbs"]["mean_mm"], 4), "corrected_mean_mm": round(v["corrected"]["mean_mm"], 4),
+                        "lbs_max_mm": round(v["lbs"]["max_mm"], 3), "corrected_max_mm": round(v["corrected"]["max_mm"], 3),
+                        "reduction_pct": round(v["reduction_pct"], 1)} for k, v in m["regions"].items()},
+        "scenarios": m["scenarios"],
+        "locality": m["locality"],
+        "totals": m["totals"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", type=Path, help="input model file (.npz)")
+    src.add_argument("--test-model", action="store_true", help="train on the synthetic test humanoid")
+    ap.add_argument("--out", type=Path, required=True, help="output model file (may equal --model)")
+    d = TrainSettings()
+    r = ReferenceSettings()
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--steps", type=int, default=d.steps)
+    ap.add_argument("--num-train", type=int, default=d.num_train)
+    ap.add_argument("--num-holdout", type=int, default=d.num_holdout)
+    ap.add_argument("--batch", type=int, default=d.batch)
+    ap.add_argument("--hidden", type=int, default=d.hidden)
+    ap.add_argument("--lr", type=float, default=d.lr)
+    ap.add_argument("--l1", type=float, default=d.l1)
+    ap.add_argument("--l2", type=float, default=d.l2)
+    ap.add_argument("--weights-dtype", choices=["float16", "float32"], default=d.weights_dtype)
+    ap.add_argument("--reference", default=r.method, choices=["dqs", "lbs+deltamush", "dqs+deltamush"])
+    ap.add_argument("--smooth-iterations", type=int, default=r.smooth_iterations)
+    ap.add_argument("--no-restore-volume", action="store_true", help="skip the reference's volume restoration")
+    ap.add_argument("--report-holdout", type=int, default=None, help="held-out poses used for the stored metrics")
+    ap.add_argument("--metrics-json", type=Path, default=None, help="also write the full metrics as JSON")
+    a = ap.parse_args(argv)
+
+    if a.test_model:
+        model = make_test_model(correctives=False, ring=32, rings_per_tube=12)
+    else:
+        model = Model.from_file(a.model)
+    settings = TrainSettings(seed=a.seed, hidden=a.hidden, num_train=a.num_train, num_holdout=a.num_holdout,
+                             steps=a.steps, batch=a.batch, lr=a.lr, l1=a.l1, l2=a.l2, weights_dtype=a.weights_dtype)
+    ref = ReferenceSettings(method=a.reference, smooth_iterations=a.smooth_iterations,
+                            restore_volume=not a.no_restore_volume)
+    print(f"[correctives] model {model!r}")
+    result = train_correctives(model, settings, ref)
+    arrays, meta = with_correctives(model, result)
+    trained = Model.from_arrays(arrays, meta)
+    metrics = compute_metrics(trained, holdout=result.holdout_poses, max_holdout=a.report_holdout,
+                              log=print)
+    print(format_metrics(metrics))
+    arrays, meta = with_correctives(model, result, summary_metrics(metrics))
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    fmt.write_npz(a.out, arrays, meta)
+    # verify: independent re-read, parity with the training-side (stored-precision) forward
+    loaded = Model.from_file(a.out)
+    worst = 0.0
+    for pose in result.holdout_poses[:20]:
+        worst = max(worst, float(np.abs(loaded.correctives.evaluate(pose) - result.stored.evaluate(pose)).max()))
+    rest = loaded.correctives.evaluate(np.zeros((loaded.num_joints, 3)))
+    size = a.out.stat().st_size
+    print(f"[correctives] wrote {a.out} ({size / 1e6:.2f} MB); loaded network vs training-side stored forward: "
+          f"max {worst:.2e} m; rest pose max |Δ| = {np.abs(rest).max():.1e}")
+    if a.metrics_json:
+        a.metrics_json.write_text(json.dumps(metrics, indent=1, default=float))
+    if worst > 1e-6 or np.abs(rest).max() != 0.0:
+        print("[correctives] ERROR: parity check failed", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
