@@ -26,6 +26,12 @@ def _i32(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int32).reshape(-1)
 
 
+def _key_points(kb):
+    """Coordinates collection of a shape key: ``points`` (Blender 5.0+, a fast bulk path:
+    0.035 ms vs 1.76 ms for ``data`` at 13.9k vertices) or ``data`` on older versions."""
+    return kb.points if hasattr(kb, "points") else kb.data
+
+
 def create_mesh(name: str, vertices: np.ndarray, sizes: np.ndarray, corners: np.ndarray,
                 uvs: np.ndarray | None = None, smooth: bool = True) -> bpy.types.Mesh:
     """A new mesh from (V, 3) vertices and polygons given as sizes (P,) and corner vertices (C,)."""
@@ -63,7 +69,7 @@ def add_shape_keys(obj: bpy.types.Object, specs, coordinates) -> list[bpy.types.
         kb.slider_max = spec.slider_max
         co = coordinates(spec)
         if co is not None:
-            kb.data.foreach_set("co", _f32(co))
+            _key_points(kb).foreach_set("co", _f32(co))
         kb.value = spec.value
         kb.lock_shape = bool(spec.lock_shape)
         keys.append(kb)
@@ -77,15 +83,16 @@ def add_shape_keys(obj: bpy.types.Object, specs, coordinates) -> list[bpy.types.
 def write_shape_key_coordinates(mesh: bpy.types.Mesh, name: str, coordinates: np.ndarray) -> None:
     """Overwrite one shape key's absolute coordinates (the corrective evaluator's write path)."""
     kb = mesh.shape_keys.key_blocks[name]
-    kb.data.foreach_set("co", _f32(coordinates))
+    _key_points(kb).foreach_set("co", _f32(coordinates))
     mesh.shape_keys.update_tag()  # without it evaluation silently keeps the old data
     mesh.update()
 
 
 def read_shape_key_coordinates(mesh: bpy.types.Mesh, name: str) -> np.ndarray:
     kb = mesh.shape_keys.key_blocks[name]
-    out = np.empty(len(kb.data) * 3, dtype=np.float32)
-    kb.data.foreach_get("co", out)
+    pts = _key_points(kb)
+    out = np.empty(len(pts) * 3, dtype=np.float32)
+    pts.foreach_get("co", out)
     return out.reshape(-1, 3)
 
 

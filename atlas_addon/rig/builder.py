@@ -33,7 +33,7 @@ log = get_logger(__name__)
 __all__ = ["BuildReport", "build_character", "rebuild_drivers", "SKIN_MATERIAL"]
 
 SKIN_MATERIAL = "ATLAS_skin"
-SKIN_COLOR = (0.80, 0.62, 0.52, 1.0)
+SKIN_COLOR = (0.87, 0.60, 0.47, 1.0)
 
 
 @dataclass

@@ -1,0 +1,219 @@
+"""Create an ATLAS human without a UI: a .blend, a Workbench preview PNG and a JSON summary.
+
+Run with the bpy module (the project venv) or inside Blender::
+
+    python headless/make_human.py --random 7 --pose demo --out out/
+    blender --background --factory-startup --python headless/make_human.py -- --preset NAME --out out/
+
+Options: ``--preset NAME`` or ``--random SEED`` (default: the mean body), ``--model PATH`` (an ATLAS
+model file; default: the built-in body), ``--params FILE.json`` (full parameters, ``Params.to_dict``
+format; applied on top of the identity), ``--pose rest|a|t|demo``, ``--name``, ``--out DIR``,
+``--resolution PX`` (preview height, default 1024), ``--no-render``, ``--export fbx,glb,usd``
+(plain Blender exporters; see ``export_files``). Prints progress; exits non-zero with a message on
+errors (a bad model file, an unknown preset, ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+POSES = {"rest": "REST", "a": "A_POSE", "t": "T_POSE", "demo": "DEMO"}
+EXPORT_FORMATS = ("fbx", "glb", "usd")
+
+
+def _argv(argv: list[str] | None) -> list[str]:
+    if argv is not None:
+        return argv
+    if "--" in sys.argv:  # blender --background --python make_human.py -- ARGS
+        return sys.argv[sys.argv.index("--") + 1:]
+    if sys.argv and sys.argv[0].endswith("make_human.py"):
+        return sys.argv[1:]
+    return []
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="make_human.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    who = ap.add_mutually_exclusive_group()
+    who.add_argument("--preset", help="preset name from the model (default: mean body)")
+    who.add_argument("--random", type=int, metavar="SEED", help="random identity from the model prior")
+    ap.add_argument("--model", help="ATLAS model file (.npz); default: the built-in body")
+    ap.add_argument("--params", help="JSON file with parameters (Params.to_dict format)")
+    ap.add_argument("--pose", choices=sorted(POSES), default="rest", help="pose preset (default: rest)")
+    ap.add_argument("--name", default="ATLAS", help="object name of the character")
+    ap.add_argument("--out", default="out", help="output directory (default: out/)")
+    ap.add_argument("--resolution", type=int, default=1024, help="preview height in pixels (default 1024)")
+    ap.add_argument("--no-render", action="store_true", help="skip the preview render")
+    ap.add_argument("--export", default="", help=f"comma-separated formats to export: {', '.join(EXPORT_FORMATS)}")
+    args = ap.parse_args(_argv(argv))
+    args.export = [f.strip().lower() for f in args.export.split(",") if f.strip()]
+    bad = [f for f in args.export if f not in EXPORT_FORMATS]
+    if bad:
+        ap.error(f"unknown export format(s): {', '.join(bad)} (choose from {', '.join(EXPORT_FORMATS)})")
+    return args
+
+
+def progress(msg: str) -> None:
+    print(f"[atlas] {msg}", flush=True)
+
+
+def export_files(rig, formats: list[str], out_dir: Path, stem: str) -> dict[str, str]:
+    """Export the character with Blender's own exporters (armature + mesh with shape keys).
+
+    A basic path for quick interchange; engine-specific settings (axes, shape-key baking, corrective
+    handling) belong to the dedicated export module.
+    """
+    import bpy
+
+    from atlas_addon.rig import character
+
+    body = character.body_of(rig)
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o in (rig, body))
+    bpy.context.view_layer.objects.active = rig
+    files: dict[str, str] = {}
+    for fmt in formats:
+        path = out_dir / f"{stem}.{fmt}"
+        if fmt == "fbx":
+            bpy.ops.export_scene.fbx(filepath=str(path), use_selection=True, add_leaf_bones=False,
+                                     bake_anim=False, use_armature_deform_only=True)
+        elif fmt == "glb":
+            bpy.ops.export_scene.gltf(filepath=str(path), export_format="GLB", use_selection=True,
+                                      export_morph=True, export_skins=True, export_animations=False)
+        elif fmt == "usd":
+            path = out_dir / f"{stem}.usdc"
+            bpy.ops.wm.usd_export(filepath=str(path), selected_objects_only=True, export_armatures=True,
+                                  export_shapekeys=True)
+        files[fmt] = str(path)
+    return files
+
+
+def main(argv: list[str] | None = None) -> int:
+    t_start = time.perf_counter()
+    args = parse_args(argv)
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal t
+        now = time.perf_counter()
+        timings[name] = round(now - t, 4)
+        t = now
+
+    progress("importing bpy and the add-on")
+    import bpy
+
+    import atlas_addon
+    from atlas_addon import api
+    from atlas_addon.core import Params
+    from atlas_addon.core.errors import AtlasError
+    from atlas_addon.core.measure import measure
+    from atlas_addon.rig import builder
+
+    lap("import")
+    if hasattr(bpy.types.Object, "atlas") and not getattr(atlas_addon.registration, "_registered", False):
+        progress("warning: another ATLAS add-on is enabled in this Blender; use --factory-startup")
+    atlas_addon.register()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lap("register")
+
+    out_dir = Path(args.out).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        progress(f"loading model {args.model or '(built-in body)'}")
+        from atlas_addon.rig import character
+
+        model = character.resolve_model(args.model or "")
+        lap("load_model")
+        progress(f"model '{model.name}': {model.num_vertices} vertices, {model.num_joints} joints, "
+                 f"{model.num_shape} shape / {model.num_expression} expression / {model.num_skeleton} skeleton "
+                 f"components, {model.num_attributes} attributes")
+        report = builder.BuildReport()
+        progress("creating the character")
+        rig = api.create_human(bpy.context, preset=args.preset, model=args.model or None, seed=args.random,
+                               name=args.name, report=report)
+        lap("create_human")
+        p = api.get_params(rig)
+        if args.params:
+            extra = Params.from_dict(json.loads(Path(args.params).read_text()))
+            e = extra.resolved(model)
+            for field in ("shape", "expression", "skeleton", "skeletal_attributes"):
+                if getattr(extra, field).size:
+                    setattr(p, field, getattr(e, field))
+            if extra.pose.size:
+                p.pose = e.pose
+            p.global_rotation, p.global_translation = e.global_rotation, e.global_translation
+            api.set_params(rig, p)
+        if args.pose != "rest":
+            p = api.get_params(rig)
+            p.pose = api.pose_preset(rig, POSES[args.pose])
+            api.set_params(rig, p, transform=False)
+        p = api.get_params(rig)
+        lap("set_params")
+        verts = api.evaluated_vertices(rig)
+        lap("evaluate")
+        m = measure(model, p)
+        progress(f"height {m.height * 100:.1f} cm, arm span {m.arm_span * 100:.1f} cm, "
+                 f"leg length {m.leg_length * 100:.1f} cm, shoulder width {m.shoulder_width * 100:.1f} cm")
+
+        stem = args.name if args.random is None else f"{args.name}_seed{args.random}"
+        files: dict[str, str] = {}
+        if not args.no_render:
+            from headless.preview import render_png, setup_preview
+
+            progress(f"rendering the Workbench preview ({args.resolution} px)")
+            rig.hide_render = True
+            setup_preview(bpy.context.scene, verts, resolution=args.resolution)
+            png = out_dir / f"{stem}.png"
+            render_png(bpy.context.scene, str(png))
+            files["png"] = str(png)
+            lap("render")
+        if args.export:
+            progress(f"exporting {', '.join(args.export)}")
+            files.update(export_files(rig, args.export, out_dir, stem))
+            lap("export")
+        blend = out_dir / f"{stem}.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend), compress=True)
+        files["blend"] = str(blend)
+        lap("save_blend")
+    except AtlasError as exc:
+        progress(f"error: {exc}")
+        return 2
+
+    summary = {
+        "atlas_version": atlas_addon.__version__,
+        "blender_version": bpy.app.version_string,
+        "model": {"name": model.name, "path": str(model.path) if model.path else None,
+                  "vertices": model.num_vertices, "joints": model.num_joints, "shape": model.num_shape,
+                  "expression": model.num_expression, "skeleton": model.num_skeleton,
+                  "attributes": model.num_attributes, "fingerprint": rig.atlas.fingerprint},
+        "identity": {"preset": args.preset, "seed": args.random},
+        "pose": args.pose,
+        "height_m": m.height,
+        "measurements_cm": {k: round(v, 2) for k, v in m.cm().items()},
+        "params": p.to_dict(),
+        "rig": {"bones": report.num_bones, "shape_keys": report.num_shape_keys, "drivers": report.num_drivers,
+                "vertex_groups": report.num_vertex_groups},
+        "timings_s": {**timings, "build_passes": {k: round(v, 4) for k, v in report.timings.items()},
+                      "total": round(time.perf_counter() - t_start, 4)},
+        "files": files,
+    }
+    js = out_dir / f"{stem}.json"
+    summary["files"]["json"] = str(js)
+    js.write_text(json.dumps(summary, indent=1))
+    progress(f"create {timings['create_human']:.3f} s, total {summary['timings_s']['total']:.2f} s")
+    for k, v in summary["files"].items():
+        progress(f"wrote {k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""headless/make_human.py: .blend + preview PNG + JSON summary, re-read by independent readers."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "headless" / "make_human.py"
+
+
+def _run(args, cwd):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def headless_run(tmp_path_factory, test_model_path):
+    out = tmp_path_factory.mktemp("headless")
+    proc = _run(["--model", test_model_path, "--random", "3", "--pose", "demo", "--out", str(out),
+                 "--resolution", "160", "--export", "fbx,glb"], cwd=out)
+    return proc, out
+
+
+def test_outputs(headless_run, test_model_path):
+    proc, out = headless_run
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "[atlas] creating the character" in proc.stdout and "[atlas] wrote json" in proc.stdout
+    summary = json.loads((out / "ATLAS_seed3.json").read_text())
+    assert summary["identity"] == {"preset": None, "seed": 3} and summary["pose"] == "demo"
+    assert summary["model"]["vertices"] > 0 and summary["rig"]["drivers"] > 0
+    assert set(summary["measurements_cm"]) == {"height", "arm_span", "leg_length", "shoulder_width"}
+    assert summary["height_m"] == pytest.approx(summary["measurements_cm"]["height"] / 100, abs=1e-3)
+    for key in ("import", "register", "create_human", "render", "save_blend", "total"):
+        assert key in summary["timings_s"]
+    for key in ("blend", "png", "json", "fbx", "glb"):
+        assert Path(summary["files"][key]).is_file(), key
+    # the PNG, read by OpenImageIO
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(summary["files"]["png"])
+    spec = buf.spec()
+    assert (spec.width, spec.height) == (120, 160)
+    px = buf.get_pixels(oiio.FLOAT)
+    assert px.std() > 0.02  # not a blank image
+    # the glTF binary, read by trimesh: one skinned mesh with the model's vertex count (± UV seams)
+    import trimesh
+
+    scene = trimesh.load(summary["files"]["glb"])
+    meshes = list(scene.geometry.values()) if hasattr(scene, "geometry") else [scene]
+    assert meshes and sum(len(m.vertices) for m in meshes) >= summary["model"]["vertices"]
+    # the parameters in the JSON are the character's
+    from atlas_addon.core import Params, load_model
+
+    model = load_model(test_model_path)
+    p = Params.from_dict(summary["params"])
+    np.testing.assert_allclose(p.skeleton, model.sample_params(3).skeleton, atol=1e-6)
+    assert p.pose.any()
+
+
+def test_blend_reopens_with_working_drivers(headless_run, test_model_path):
+    import bpy
+
+    from atlas_addon import api
+    from atlas_addon.core import Params
+
+    _, out = headless_run
+    summary = json.loads((out / "ATLAS_seed3.json").read_text())
+    bpy.ops.wm.open_mainfile(filepath=summary["files"]["blend"])
+    rig = bpy.data.objects["ATLAS"]
+    p = api.get_params(rig)
+    assert p.allclose(Params.from_dict(summary["params"]), atol=1e-6)
+    model = api.model_of(rig)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), model.forward(p, correctives=False).vertices, atol=1e-5)
+
+
+def test_errors_exit_nonzero(tmp_path, test_model_path):
+    proc = _run(["--model", test_model_path, "--preset", "nope", "--out", str(tmp_path), "--no-render"], cwd=tmp_path)
+    assert proc.returncode == 2 and "no preset 'nope'" in proc.stdout
+    proc = _run(["--export", "obj"], cwd=tmp_path)
+    assert proc.returncode != 0 and "unknown export format" in proc.stderr
+
+
+def test_blender_style_argv(monkeypatch):
+    sys.path.insert(0, str(ROOT))
+    from headless import make_human
+
+    monkeypatch.setattr(sys, "argv", ["blender", "--background", "--python", str(SCRIPT), "--", "--random", "5",
+                                      "--pose", "t", "--no-render"])
+    args = make_human.parse_args()
+    assert args.random == 5 and args.pose == "t" and args.no_render
