@@ -18,11 +18,13 @@ import time
 from dataclasses import dataclass, field
 
 import bpy
+import numpy as np
 from mathutils import Matrix
 
 from ..bridge import armature_io, mesh_io
 from ..core import Params
 from ..core import driverplan as dp
+from ..core.errors import AtlasModelError
 from ..core import rigplan as rp
 from ..drivers import apply as drivers_apply
 from ..log import get_logger
@@ -230,12 +232,26 @@ def build_character(context, model, model_path: str = "", name: str = "ATLAS", p
 
 def rebuild_drivers(rig, model=None) -> int:
     """Recreate every driver of a character from its model (idempotent; repairs edited or deleted
-    drivers). Shape-key names are deterministic from the model, so the plan matches the body."""
+    drivers, and picks up new coefficients after a model update). Shape-key names are deterministic
+    from the model, so the plan matches the body. Raises :class:`AtlasModelError` when the model's
+    joints, rest frames or parameter counts no longer match the rig (recreate the character then)."""
     model = model or character.model_for(rig)
+    a = rig.atlas
+    sizes = (len(a.shape), len(a.expression), len(a.skeleton), len(a.attributes))
+    if sizes != (model.num_shape, model.num_expression, model.num_skeleton, model.num_attributes):
+        raise AtlasModelError(f"'{rig.name}' has other parameter counts than its model; recreate the character")
+    bones = rig.data.bones
+    if len(bones) != model.num_joints or any(n not in bones for n in model.joint_names):
+        raise AtlasModelError(f"'{rig.name}' has other bones than its model's joints; recreate the character")
+    rest = np.array([np.array(bones[n].matrix_local) for n in model.joint_names])
+    if np.abs(rest - model.joint_rest_matrices).max() > 1e-4:
+        raise AtlasModelError(f"the rest skeleton of '{rig.name}' differs from its model; recreate the character")
     body = character.body_of(rig)
     plan = dp.plan_drivers(model, rp.plan_mesh(model))
     key = body.data.shape_keys if body is not None else None
     drivers_apply.remove_drivers(rig, key)
     fcs = drivers_apply.apply_plan(plan, rig, key)
+    a.fingerprint = rp.rig_fingerprint(model)
+    a.model_name = model.name
     rig.update_tag()
     return len(fcs)

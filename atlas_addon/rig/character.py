@@ -3,6 +3,8 @@ body mesh (child, role BODY). Helpers to find them, resolve their model and read
 
 from __future__ import annotations
 
+import logging
+
 import bpy
 import numpy as np
 
@@ -11,7 +13,7 @@ from ..core import Params, load_model
 from ..core import rigplan as rp
 from ..core.errors import AtlasModelError
 from ..core.rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
-from ..log import get_logger
+from ..log import get_logger, log_once
 
 log = get_logger(__name__)
 
@@ -72,9 +74,22 @@ def model_for(rig):
     return resolve_model(rig.atlas.model_path)
 
 
+_FINGERPRINTS: dict[int, tuple[object, str]] = {}
+
+
+def model_fingerprint(model) -> str:
+    """:func:`rig_fingerprint` of a model, cached per model object."""
+    hit = _FINGERPRINTS.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = (model, rp.rig_fingerprint(model))
+        _FINGERPRINTS[id(model)] = hit
+    return hit[1]
+
+
 def fingerprint_mismatch(rig, model) -> bool:
+    """True if the rig was built from a different version of its model (drivers may be stale)."""
     fp = rig.atlas.fingerprint
-    return bool(fp) and fp != rp.rig_fingerprint(model)
+    return bool(fp) and fp != model_fingerprint(model)
 
 
 def preset_names_for(path: str) -> list[str]:
@@ -105,6 +120,7 @@ def bone_order(rig, model) -> np.ndarray:
 
 def clear_caches() -> None:
     _ORDER_CACHE.clear()
+    _FINGERPRINTS.clear()
 
 
 def _check_sizes(rig, model) -> None:
@@ -158,6 +174,10 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
     XYZ), global rotation/translation onto the object. One depsgraph tag at the end."""
     model = model or model_for(rig)
     _check_sizes(rig, model)
+    if fingerprint_mismatch(rig, model):
+        log_once(log, f"fingerprint:{rig.name}", f"'{rig.name}' was built from another version of its model; "
+                 "its drivers may not match the model: use 'Rebuild Drivers' or recreate the character",
+                 level=logging.WARNING)
     p = params.resolved(model)  # raises ParamsError when vectors are too long
     a = rig.atlas
     ranges = ((a.shape, p.shape, rp.SHAPE_RANGE), (a.expression, p.expression, rp.EXPRESSION_RANGE),

@@ -106,3 +106,35 @@ def test_many_latents_partial_sums(tmp_path):
     out = model.forward(api.get_params(rig), correctives=False)
     np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
+
+
+def test_model_update_is_detected_and_repaired(tmp_path):
+    from atlas_addon.core import load_model
+    from atlas_addon.core.errors import AtlasModelError
+    from atlas_addon.core.model import Model
+
+    m = make_test_model()
+    path = tmp_path / "m.npz"
+    m.save(path)
+    rig = api.create_human(bpy.context, model=str(path))
+    # a new version of the file: other skeleton basis (drivers stale, bones still fine)
+    arrays = dict(m.arrays)
+    arrays["skeleton_basis"] = (np.asarray(arrays["skeleton_basis"]) * 1.5).astype(np.float32)
+    import os
+    import time
+    time.sleep(0.01)
+    Model.from_arrays(arrays, dict(m.metadata)).save(path)
+    os.utime(path, None)
+    model = load_model(str(path))
+    assert character.fingerprint_mismatch(rig, model)
+    assert bpy.ops.atlas.rebuild_drivers() == {"FINISHED"}
+    assert not character.fingerprint_mismatch(rig, model)
+    api.set_params(rig, Params(skeleton=[1.0, 0.5]))
+    out = model.forward(api.get_params(rig), correctives=False)
+    np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
+    # bones that no longer match cannot be repaired by drivers
+    arrays["joint_offsets"] = np.asarray(arrays["joint_offsets"]) * 1.1
+    Model.from_arrays(arrays, dict(m.metadata)).save(path)
+    os.utime(path, (time.time() + 5, time.time() + 5))
+    with pytest.raises(AtlasModelError, match="rest skeleton"):
+        api.rebuild_drivers(rig)
