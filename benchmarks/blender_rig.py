@@ -11,8 +11,9 @@ Measures on the built-in default body when its file exists, on a default-body-si
 * slider change -> evaluated mesh: one surface / expression / skeleton-latent / attribute slider set
   through RNA (as the UI does: the update callback tags the rig), depsgraph evaluation, and reading
   the evaluated vertices back with foreach_get; goal <= 16 ms;
-* pose change -> evaluated mesh (one bone rotation, as when posing), and the same with the armature
-  only (body hidden, so only drivers + pose are evaluated);
+* pose change -> evaluated mesh (one bone rotation set through RNA, as when posing), and the same
+  with the armature only (body hidden, so only drivers + pose are evaluated);
+* playback: a frame change with one animated bone (mesh / armature only);
 * panel redraw cost with a recording layout (all ATLAS panels).
 """
 
@@ -108,8 +109,7 @@ def bench_model(path: str, label: str, repeat: int) -> dict:
         samples = []
         for i in range(repeat):
             t = time.perf_counter()
-            pb.rotation_euler = (0.2 + 0.01 * (i % 5), 0.1, -0.1)
-            rig.update_tag()
+            pb.rotation_euler = (0.2 + 0.01 * (i % 5), 0.1, -0.1)  # RNA set tags the pose, as the UI does
             dg = bpy.context.evaluated_depsgraph_get()
             if variant == "mesh":
                 api.evaluated_vertices(rig, dg)
@@ -119,6 +119,24 @@ def bench_model(path: str, label: str, repeat: int) -> dict:
         res[f"pose_{variant}"] = statistics.median(samples)
         print(f"pose change -> {variant:13s}       {_stats(samples)}")
     body.hide_viewport = False
+
+    # --- playback: one animated bone, frame changes (drivers re-run because the rig is animated)
+    scene = bpy.context.scene
+    for f in (1, 40):
+        pb.rotation_euler = (0.02 * f, 0.0, 0.0)
+        pb.keyframe_insert("rotation_euler", frame=f)
+    for variant in ("mesh", "armature only"):
+        body.hide_viewport = variant != "mesh"
+        scene.frame_set(1)
+        samples = []
+        for f in range(2, 2 + repeat):
+            t = time.perf_counter()
+            scene.frame_set(f)
+            samples.append(time.perf_counter() - t)
+        res[f"frame_{variant}"] = statistics.median(samples)
+        print(f"playback frame -> {variant:13s}    {_stats(samples)}")
+    body.hide_viewport = False
+    rig.animation_data.action = None
 
     # --- panels
     ctx = SimpleNamespace(active_object=rig, scene=bpy.context.scene, view_layer=bpy.context.view_layer)

@@ -1,26 +1,33 @@
 """The driver plan: every Blender driver of a character, as plain data (no bpy).
 
-Three kinds of channels are driven from the parameters stored on the armature object
-(``Object.atlas``, see :data:`PARAM_PATHS`):
+Drivers are built from the parameters stored on the armature object (``Object.atlas``, see
+:data:`PARAM_PATHS`), in two levels:
 
-* shape-key values (on the body mesh's Key datablock) <- surface shape and expression parameters;
-* pose-bone ``location`` <- bone-length attributes, expressed in the bone's rest frame:
-  ``loc_j = PreRot_jᵀ · t_attr(j)`` with ``t_attr = attribute_translation · ℓ``;
-* pose-bone ``scale`` <- ``2^σ_j`` with ``σ = attribute_scale · ℓ`` (uniform, the three channels alike).
+1. **attributes**: ``ℓ_a = ℓ̄_a + Σ_k B_ka β^k + ℓ_direct,a`` (exactly :meth:`Model.skeletal_attributes`)
+   for every attribute, written to the array custom property ``["atlas_attributes"]`` of the
+   *armature datablock* (:data:`ATTRIBUTE_PROPERTY`);
+2. **bones and keys**:
+   * pose-bone ``location`` <- bone-length attributes in the bone's rest frame,
+     ``loc_j = PreRot_jᵀ · t_attr(j)`` with ``t_attr = attribute_translation · ℓ`` (1-3 terms);
+   * pose-bone ``scale`` <- ``2^σ_j``, ``σ = attribute_scale · ℓ`` (uniform: the three channels alike);
+   * shape-key values (the body's Key datablock) <- surface shape and expression parameters.
 
-with ``ℓ = ℓ̄ + β^k · skeleton_basis + ℓ_direct`` exactly as :meth:`Model.skeletal_attributes`.
-Every channel is linear in the latents β^k and the direct attributes: the plan precomputes the
-coefficients and writes one *simple expression* per channel (``c0 + c1*a + c2*b ...``, wrapped in
-``exp(...)`` for scales), which Blender evaluates without Python (``Driver.is_simple_expression``),
-so files work with auto-run off. Pose rotations are never driven.
+Every channel is linear in its inputs: the plan precomputes the coefficients and writes one *simple
+expression* per channel (``c0 + c1*a + c2*b ...``, inside ``exp(...)`` for scales), which Blender
+evaluates without Python (``Driver.is_simple_expression``), so files work with auto-run off. Pose
+rotations are never driven.
+
+Why two levels: a bone channel then reads 1-3 attribute values instead of K latents + the direct
+attributes (the 77-joint default body: ~1.7k driver variables instead of ~5.7k, about 3x less driver
+time per update and at build). The intermediate values live on the armature *datablock*, a separate
+ID: driving a property of the armature object from the same object's parameters would be a
+dependency cycle.
 
 Blender stores at most 255 characters of a driver expression. Coefficients are printed with 8
 significant digits (float32 exact), fewer if needed (down to a precision that still keeps the
-channel within ``1e-7`` m at |β| = 10). If a channel still does not fit (models with many latents)
-its terms are split into *partial sums*: drivers on custom properties of the armature datablock
-(``["atlas_partial_N"]``), read back by the channel's driver. Driving a property of the armature
-object itself from the same object's parameters would be a dependency cycle; the datablock is a
-separate ID, so there is none.
+channel within ``1e-7`` at |β| = 10). If a channel still does not fit (models with many latents)
+its terms are split into *partial sums*: drivers on scalar custom properties of the armature
+datablock (``["atlas_partial_N"]``), read back by the channel's driver.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ import numpy as np
 __all__ = [
     "PARAM_PATHS", "MAX_EXPRESSION_LENGTH", "SIMPLE_FUNCTIONS", "VariableSpec", "DriverSpec", "DriverPlan",
     "plan_drivers", "format_linear", "is_simple_subset", "evaluate_expression", "variable_names",
-    "evaluate_plan", "PARTIAL_PROPERTY",
+    "evaluate_plan", "PARTIAL_PROPERTY", "ATTRIBUTE_PROPERTY", "attribute_path",
 ]
 
 # Paths of the parameters on the armature object (props.py defines them).
@@ -45,6 +52,7 @@ PARAM_PATHS = {
     "attribute": "atlas.attributes[{i}].value",
 }
 PARTIAL_PROPERTY = "atlas_partial_{i}"
+ATTRIBUTE_PROPERTY = "atlas_attributes"  # (A,) array on the armature datablock: the skeletal attributes ℓ
 MAX_EXPRESSION_LENGTH = 255
 # functions of Blender's simple-expression evaluator (BLI_expr_pylike_eval) that we allow
 SIMPLE_FUNCTIONS = frozenset({"exp", "pow", "min", "max", "abs", "sqrt", "log", "clamp", "floor", "ceil"})
@@ -81,7 +89,7 @@ class DriverSpec:
     constant: float
     coefficients: tuple[float, ...]
     function: str  # "linear" or "exp"
-    kind: str  # "shape", "expression", "location", "scale", "partial"
+    kind: str  # "shape", "expression", "attribute", "location", "scale", "partial"
     joint: int = -1
 
     @property
@@ -92,7 +100,8 @@ class DriverSpec:
 @dataclass(frozen=True)
 class DriverPlan:
     drivers: tuple[DriverSpec, ...]
-    partial_properties: tuple[str, ...]  # custom properties to create on the armature datablock
+    partial_properties: tuple[str, ...]  # scalar custom properties to create on the armature datablock
+    array_properties: tuple[tuple[str, int], ...] = ()  # (name, length) array custom properties there
 
     def of_kind(self, kind: str) -> list[DriverSpec]:
         return [d for d in self.drivers if d.kind == kind]
@@ -228,42 +237,46 @@ class _Builder:
         self.partials: list[str] = []
 
     def channel(self, owner: str, path: str, index: int, constant: float,
-                terms: list[tuple[float, str]], function: str, kind: str, joint: int = -1) -> None:
-        """terms: (coefficient, parameter path on the rig). Zero coefficients are dropped."""
-        terms = [(float(c), p) for c, p in terms if abs(c) > _ZERO]
+                terms: list[tuple[float, str, str]], function: str, kind: str, joint: int = -1) -> None:
+        """terms: (coefficient, source "RIG"/"RIG_DATA", data path). Zero coefficients are dropped."""
+        terms = [(float(c), src, p) for c, src, p in terms if abs(c) > _ZERO]
         if abs(constant) <= _ZERO:
             constant = 0.0
-        coefs = [c for c, _ in terms]
+        coefs = [c for c, _, _ in terms]
         for digits in (8, 7, 6, 5, 4):
             if _rounding_error(constant, coefs, digits, function) > _ERROR_BUDGET and digits < 8:
                 break
             names = variable_names(len(terms))
             expr = format_linear(constant, list(zip(coefs, names)), digits, function)
             if len(expr) <= MAX_EXPRESSION_LENGTH:
-                self._add(owner, path, index, expr, names, [p for _, p in terms], [("RIG", p) for _, p in terms],
+                self._add(owner, path, index, expr, names, [(src, p) for _, src, p in terms],
                           constant, coefs, function, kind, joint, digits)
                 return
         # too long: split the terms into partial sums on the armature datablock
         chunk = 14
-        new_terms: list[tuple[float, str, str]] = []
-        for s in range(0, len(terms), chunk):
-            part = terms[s:s + chunk]
+        new_terms: list[tuple[str, str]] = []
+        for start in range(0, len(terms), chunk):
             prop = PARTIAL_PROPERTY.format(i=len(self.partials))
             self.partials.append(prop)
-            self.channel("RIG_DATA", f'["{prop}"]', -1, 0.0, part, "linear", "partial", joint)
-            new_terms.append((1.0, f'["{prop}"]', "RIG_DATA"))
+            self.channel("RIG_DATA", f'["{prop}"]', -1, 0.0, terms[start:start + chunk], "linear", "partial", joint)
+            new_terms.append(("RIG_DATA", f'["{prop}"]'))
         names = variable_names(len(new_terms))
         expr = format_linear(constant, [(1.0, n) for n in names], 8, function)
-        self._add(owner, path, index, expr, names, [p for _, p, _ in new_terms],
-                  [(src, p) for _, p, src in new_terms], constant, [1.0] * len(new_terms), function, kind, joint, 8)
+        self._add(owner, path, index, expr, names, new_terms, constant, [1.0] * len(new_terms), function, kind,
+                  joint, 8)
 
-    def _add(self, owner, path, index, expr, names, paths, sources, constant, coefs, function, kind, joint,
+    def _add(self, owner, path, index, expr, names, sources, constant, coefs, function, kind, joint,
              digits) -> None:
         variables = tuple(VariableSpec(n, src, p) for n, (src, p) in zip(names, sources))
         # the coefficients recorded are the ones Blender will actually use (as printed)
         rc = tuple(float(_num(c, digits)) if c not in (1.0, -1.0) else c for c in coefs)
         r0 = float(_num(constant, digits)) if constant else 0.0
         self.drivers.append(DriverSpec(owner, path, index, expr, variables, r0, rc, function, kind, joint))
+
+
+def attribute_path(a: int) -> str:
+    """Variable path of attribute ``a``'s value ℓ_a on the armature datablock."""
+    return f'["{ATTRIBUTE_PROPERTY}"][{a}]'
 
 
 def _bone_path(name: str, channel: str) -> str:
@@ -288,49 +301,57 @@ def plan_drivers(model, mesh_spec=None) -> DriverPlan:
     # --- shape keys
     for key in mesh_spec.shape_keys:
         if key.kind in ("shape", "expression"):
-            b.channel("KEY", _key_path(key.name), -1, 0.0, [(1.0, PARAM_PATHS[key.kind].format(i=key.index))],
-                      "linear", key.kind)
-    # --- skeleton: ℓ = mean + β·B + d  ->  per channel  c0 + Σ ck βk + Σ ca da
+            b.channel("KEY", _key_path(key.name), -1, 0.0,
+                      [(1.0, "RIG", PARAM_PATHS[key.kind].format(i=key.index))], "linear", key.kind)
     J, A, K = model.num_joints, model.num_attributes, model.num_skeleton
     mean = np.asarray(model.skeleton_mean, dtype=np.float64)
     basis = np.asarray(model.skeleton_basis, dtype=np.float64).reshape(K, A)
     trans = np.asarray(model.attribute_translation, dtype=np.float64).reshape(J, 3, A)
     scale = np.asarray(model.attribute_scale, dtype=np.float64).reshape(J, A)
     prerot = np.asarray(model.prerotation_matrices, dtype=np.float64)
-    latent_paths = [PARAM_PATHS["skeleton"].format(i=k) for k in range(K)]
-    attr_paths = [PARAM_PATHS["attribute"].format(i=a) for a in range(A)]
+    loc_coef = np.einsum("jba,jbn->jan", prerot, trans)  # (J, 3, A): PreRotᵀ · attribute translation
+    used = (np.abs(loc_coef).max(axis=(0, 1), initial=0.0) > _ZERO) | (np.abs(scale).max(axis=0, initial=0.0) > _ZERO)
+    # --- level 1: ℓ_a = mean_a + Σ_k B_ka β_k + d_a on the armature datablock
+    for a in np.nonzero(used)[0]:
+        terms = [(float(basis[k, a]), "RIG", PARAM_PATHS["skeleton"].format(i=k)) for k in range(K)]
+        terms.append((1.0, "RIG", PARAM_PATHS["attribute"].format(i=int(a))))
+        b.channel("RIG_DATA", f'["{ATTRIBUTE_PROPERTY}"]', int(a), float(mean[a]), terms, "linear", "attribute")
+    # --- level 2: bones from ℓ
     for j in range(J):
         name = model.joint_names[j]
-        m = prerot[j].T @ trans[j]  # (3, A): bone-frame location per unit attribute
-        if np.abs(m).max(initial=0.0) > _ZERO:
-            for c in range(3):
-                row = m[c]
-                if np.abs(row).max() <= _ZERO:
-                    continue
-                terms = [(float(v), p) for v, p in zip(basis @ row, latent_paths)]
-                terms += [(float(row[a]), attr_paths[a]) for a in np.nonzero(np.abs(row) > _ZERO)[0]]
-                b.channel("RIG", _bone_path(name, "location"), c, float(row @ mean), terms, "linear", "location", j)
+        for c in range(3):
+            row = loc_coef[j, c]
+            nz = np.nonzero(np.abs(row) > _ZERO)[0]
+            if nz.size:
+                terms = [(float(row[a]), "RIG_DATA", attribute_path(int(a))) for a in nz]
+                b.channel("RIG", _bone_path(name, "location"), c, 0.0, terms, "linear", "location", j)
         w = scale[j]
-        if np.abs(w).max(initial=0.0) > _ZERO:
-            terms = [(float(v) * _LN2, p) for v, p in zip(basis @ w, latent_paths)]
-            terms += [(float(w[a]) * _LN2, attr_paths[a]) for a in np.nonzero(np.abs(w) > _ZERO)[0]]
+        nz = np.nonzero(np.abs(w) > _ZERO)[0]
+        if nz.size:
+            terms = [(float(w[a]) * _LN2, "RIG_DATA", attribute_path(int(a))) for a in nz]
             for c in range(3):
-                b.channel("RIG", _bone_path(name, "scale"), c, float(w @ mean) * _LN2, terms, "exp", "scale", j)
-    return DriverPlan(tuple(b.drivers), tuple(b.partials))
+                b.channel("RIG", _bone_path(name, "scale"), c, 0.0, terms, "exp", "scale", j)
+    arrays = ((ATTRIBUTE_PROPERTY, A),) if used.any() else ()
+    return DriverPlan(tuple(b.drivers), tuple(b.partials), arrays)
 
 
 # ----------------------------------------------------------------------------------------------
 # reference evaluation of a plan (what Blender will compute), used by tests and diagnostics
 # ----------------------------------------------------------------------------------------------
 
+def _output_path(d: DriverSpec) -> str:
+    return f"{d.data_path}[{d.index}]" if d.index >= 0 else d.data_path
+
+
 def evaluate_plan(plan: DriverPlan, values: dict[str, float], use_expressions: bool = False) -> dict[tuple, float]:
     """Value of every driven channel given parameter values by path (``values[path]``).
 
-    Partial sums are evaluated first. With ``use_expressions`` the expression text is evaluated
-    (checking the printed form); otherwise the recorded coefficients."""
+    Datablock drivers are evaluated first (partial sums, then attributes). With ``use_expressions``
+    the expression text is evaluated (checking the printed form); otherwise the recorded coefficients."""
     out: dict[tuple, float] = {}
     data_values: dict[str, float] = {}
-    ordered = [d for d in plan.drivers if d.owner == "RIG_DATA"] + [d for d in plan.drivers if d.owner != "RIG_DATA"]
+    rank = {"partial": 0, "attribute": 1}
+    ordered = sorted(plan.drivers, key=lambda d: rank.get(d.kind, 2) if d.owner == "RIG_DATA" else 3)
     for d in ordered:
         vals = {}
         for v in d.variables:
@@ -341,6 +362,6 @@ def evaluate_plan(plan: DriverPlan, values: dict[str, float], use_expressions: b
             lin = d.constant + sum(c * vals[v.name] for c, v in zip(d.coefficients, d.variables))
             x = math.exp(lin) if d.function == "exp" else lin
         if d.owner == "RIG_DATA":
-            data_values[d.data_path] = x
+            data_values[_output_path(d)] = x
         out[d.key] = x
     return out

@@ -61,11 +61,16 @@ def _owner(spec_owner: str, rig, key):
 
 
 def apply_plan(plan: DriverPlan, rig: bpy.types.Object, key: bpy.types.Key | None) -> list[bpy.types.FCurve]:
-    """Create every driver of the plan (idempotent). Partial-sum custom properties are created on the
-    armature datablock first so every variable path resolves."""
+    """Create every driver of the plan (idempotent). The custom properties the datablock drivers write
+    (attribute array, partial sums) are created on the armature datablock first so every variable
+    path resolves."""
     for prop in plan.partial_properties:
         if prop not in rig.data:
             rig.data[prop] = 0.0
+    for prop, size in plan.array_properties:  # e.g. the skeletal attributes ℓ (level-1 drivers)
+        cur = rig.data.get(prop)
+        if cur is None or len(cur) != size:
+            rig.data[prop] = [0.0] * size
     sources = {"RIG": ("OBJECT", rig), "RIG_DATA": ("ARMATURE", rig.data)}
     out = []
     for spec in plan.drivers:

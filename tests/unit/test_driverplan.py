@@ -98,10 +98,25 @@ def test_bone_drivers_only_touch_location_and_scale(model, plan):
     for d in plan.of_kind("location") + plan.of_kind("scale"):
         assert d.owner == "RIG"
         assert d.data_path.endswith(".location") or d.data_path.endswith(".scale")
-        # surface parameters never drive the skeleton
-        for v in d.variables:
-            assert v.data_path.startswith(("atlas.skeleton[", "atlas.attributes[")) or v.source == "RIG_DATA"
+        for v in d.variables:  # bones read the attribute values ℓ on the armature datablock
+            assert v.source == "RIG_DATA" and v.data_path.startswith(f'["{dp.ATTRIBUTE_PROPERTY}"][')
+        assert 1 <= len(d.variables) <= 3
+    for d in plan.of_kind("attribute"):  # ℓ from latents + direct attributes only (never surface params)
+        assert d.owner == "RIG_DATA" and d.data_path == f'["{dp.ATTRIBUTE_PROPERTY}"]'
+        assert all(v.source == "RIG" and v.data_path.startswith(("atlas.skeleton[", "atlas.attributes["))
+                   for v in d.variables)
+    assert plan.array_properties == ((dp.ATTRIBUTE_PROPERTY, model.num_attributes),)
     assert not any("rotation" in d.data_path for d in plan.drivers)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_attribute_drivers_are_the_skeletal_attributes(model, plan, seed):
+    rng = np.random.default_rng(seed)
+    p = _random_params(model, rng)
+    out = dp.evaluate_plan(plan, _values(model, p), use_expressions=True)
+    ell = model.skeletal_attributes(p)
+    for d in plan.of_kind("attribute"):
+        assert out[d.key] == pytest.approx(ell[d.index], abs=1e-8)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -173,7 +188,7 @@ def test_nonzero_skeleton_mean_becomes_a_constant():
     t_attr, log2s = m2.local_skeleton(m2.skeletal_attributes(Params()))
     np.testing.assert_allclose(loc, np.einsum("jba,jb->ja", m2.prerotation_matrices, t_attr), atol=1e-8)
     np.testing.assert_allclose(scl[:, 0], np.exp2(log2s), rtol=1e-8)
-    assert any(d.constant != 0.0 for d in plan.of_kind("location"))
+    assert any(d.constant != 0.0 for d in plan.of_kind("attribute"))
 
 
 @pytest.mark.parametrize("expr,ok", [("a", True), ("-.5*a+1e-5*b", True), ("exp(.69*a)", True),
