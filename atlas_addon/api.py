@@ -53,6 +53,8 @@ def _resolve(model) -> tuple[Model, str]:
                                   "file (Model.save) and pass the path, or pass a Model loaded from a file")
         return model, str(Path(model.path).resolve())
     path = str(model)
+    if not path.startswith("//"):  # keep blend-relative paths; make others absolute (cwd-independent)
+        path = str(Path(path).expanduser().resolve())
     return character.resolve_model(path), path
 
 

@@ -45,13 +45,13 @@ def setup_preview(scene: bpy.types.Scene, vertices: np.ndarray, resolution: int 
     shading.studio_light = "paint.sl"  # soft, warm studio light (bundled with Blender)
     shading.color_type = "MATERIAL"
     shading.show_shadows = True
-    shading.shadow_intensity = 0.35
+    shading.shadow_intensity = 0.5
     shading.show_cavity = True
     shading.cavity_type = "WORLD"
     shading.cavity_ridge_factor = 0.6
     shading.cavity_valley_factor = 0.8
     shading.show_specular_highlight = True
-    scene.display.light_direction = (0.35, -0.45, 0.82)
+    scene.display.light_direction = (0.25, 0.35, 0.9)  # towards the light: behind, above -> shadow in front
     scene.display.shadow_shift = 0.05
     scene.display.render_aa = "16"
     if scene.world is None:
