@@ -2,7 +2,8 @@
 
 1. ``armature``: armature datablock + object, bone collections;
 2. ``edit``: ONE Edit-mode pass creating every bone (name, parent, length, ``matrix`` = the joint's
-   rest frame; no auto-orientation, nothing connected), bone settings, collection membership;
+   rest frame; no auto-orientation, nothing connected), bone settings, collection membership; a
+   second short pass compensates Blender's roll imprecision for bones pointing near -Y;
 3. ``pose``: rotation mode XYZ on every pose bone;
 4. ``mesh``: vertices/polygons/UVs/smooth shading, vertex groups, shape keys (bulk, via the bridge),
    material, parenting (identity parent inverse) and the Armature modifier;
@@ -35,6 +36,8 @@ log = get_logger(__name__)
 __all__ = ["BuildReport", "build_character", "rebuild_drivers", "SKIN_MATERIAL"]
 
 SKIN_MATERIAL = "ATLAS_skin"
+ROLL_TOLERANCE = 5e-7  # rad: rest-roll error above which a compensating Edit-mode pass runs
+MAX_ROLL_PASSES = 2
 SKIN_COLOR = (0.87, 0.60, 0.47, 1.0)
 
 
@@ -46,6 +49,7 @@ class BuildReport:
     num_shape_keys: int = 0
     num_drivers: int = 0
     num_vertex_groups: int = 0
+    rest_roll_error: float = 0.0  # worst remaining rest-roll error (rad) after compensation
 
     @property
     def total(self) -> float:
@@ -88,36 +92,78 @@ def _skin_material() -> bpy.types.Material:
     return mat
 
 
-def _edit_bones(context, rig, plan: rp.RigPlan, view_layer) -> None:
-    arm = rig.data
-    colls = {name: arm.collections.new(name) for name in plan.collections}
+def _mode_set(context, rig, view_layer, mode: str) -> None:
     view_layer.objects.active = rig  # mode_set acts on the view layer's active object
     with context.temp_override(active_object=rig, object=rig, view_layer=view_layer,
                                selected_objects=[rig], selected_editable_objects=[rig]):
-        bpy.ops.object.mode_set(mode="EDIT")
-        try:
-            ebs = arm.edit_bones
-            created = []
-            for b in plan.bones:  # create all first (parents precede children)
-                eb = ebs.new(b.name)
-                eb.head = (0.0, 0.0, 0.0)
-                eb.tail = (0.0, b.length, 0.0)
-                created.append(eb)
-            for b, eb in zip(plan.bones, created):
-                if b.parent_index >= 0:
-                    eb.parent = created[b.parent_index]
-                eb.use_connect = b.use_connect
-                eb.matrix = Matrix([list(row) for row in b.matrix])  # rest frame; length is kept
-                eb.inherit_scale = b.inherit_scale
-                eb.use_deform = b.use_deform
-                eb.use_local_location = b.use_local_location
-                eb.use_inherit_rotation = True
-                colls[b.collection].assign(eb)
-        finally:
-            bpy.ops.object.mode_set(mode="OBJECT")
-    for name, coll in colls.items():  # empty collections are noise
+        bpy.ops.object.mode_set(mode=mode)
+
+
+def _twist_errors(rig, plan: rp.RigPlan) -> np.ndarray:
+    """Per bone, the rotation about its own Y axis by which Blender's rest matrix misses the plan."""
+    out = np.zeros(len(plan.bones))
+    bones = rig.data.bones
+    for k, b in enumerate(plan.bones):
+        e = b.matrix[:3, :3].T @ np.array(bones[b.name].matrix_local, dtype=np.float64)[:3, :3]
+        out[k] = 0.5 * (e[0, 2] - e[2, 0])
+    return out
+
+
+def _twisted(matrix: np.ndarray, angle: float) -> Matrix:
+    c, s = np.cos(angle), np.sin(angle)
+    ry = np.array([[c, 0.0, s, 0.0], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    return Matrix((matrix @ ry).tolist())
+
+
+def _edit_bones(context, rig, plan: rp.RigPlan, view_layer) -> float:
+    """One Edit-mode pass creating every bone; returns the worst remaining rest-roll error.
+
+    Blender keeps a bone as head/tail/roll and rebuilds its matrix with a formula that loses
+    precision for bones pointing near -Y (eyes and toes of a character facing -Y: ~1e-5 of roll).
+    The error is systematic, so when it exceeds :data:`ROLL_TOLERANCE` a second Edit-mode pass sets
+    each bone's matrix pre-twisted by its measured error (at most MAX_ROLL_PASSES passes).
+    """
+    arm = rig.data
+    colls = {name: arm.collections.new(name) for name in plan.collections}
+    _mode_set(context, rig, view_layer, "EDIT")
+    try:
+        ebs = arm.edit_bones
+        created = []
+        for b in plan.bones:  # create all first (parents precede children)
+            eb = ebs.new(b.name)
+            eb.head = (0.0, 0.0, 0.0)
+            eb.tail = (0.0, b.length, 0.0)
+            created.append(eb)
+        for b, eb in zip(plan.bones, created):
+            if b.parent_index >= 0:
+                eb.parent = created[b.parent_index]
+            eb.use_connect = b.use_connect
+            eb.matrix = Matrix(b.matrix.tolist())  # rest frame; the length is kept; no auto-orientation
+            eb.inherit_scale = b.inherit_scale
+            eb.use_deform = b.use_deform
+            eb.use_local_location = b.use_local_location
+            eb.use_inherit_rotation = True
+            colls[b.collection].assign(eb)
+    finally:
+        _mode_set(context, rig, view_layer, "OBJECT")
+    for coll in colls.values():  # empty collections are noise
         if not coll.bones:
             arm.collections.remove(coll)
+    err = _twist_errors(rig, plan)
+    correction = np.zeros_like(err)
+    for _ in range(MAX_ROLL_PASSES):
+        if np.abs(err).max(initial=0.0) <= ROLL_TOLERANCE:
+            break
+        correction -= err
+        _mode_set(context, rig, view_layer, "EDIT")
+        try:
+            ebs = arm.edit_bones
+            for b, c in zip(plan.bones, correction):  # every bone: entering Edit mode re-derived all rolls
+                ebs[b.name].matrix = _twisted(b.matrix, c)
+        finally:
+            _mode_set(context, rig, view_layer, "OBJECT")
+        err = _twist_errors(rig, plan)
+    return float(np.abs(err).max(initial=0.0))
 
 
 def _fill_params(rig, model, plan: rp.RigPlan, model_path: str) -> None:
@@ -172,8 +218,8 @@ def build_character(context, model, model_path: str = "", name: str = "ATLAS", p
     view_layer.update()  # make the new base known to the view layer (mode_set needs it)
     timer.lap("armature")
 
-    # 2. edit bones (one Edit-mode pass)
-    _edit_bones(context, rig, plan, view_layer)
+    # 2. edit bones (one Edit-mode pass, plus a roll-compensation pass when Blender's precision needs it)
+    report.rest_roll_error = _edit_bones(context, rig, plan, view_layer)
     timer.lap("edit_bones")
 
     # 3. pose settings

@@ -3,6 +3,7 @@ session); an autouse fixture gives every test an empty file. Tests run on the sy
 (saved to a temporary .npz, so the model-file path is always exercised) and on the built-in default
 body. If the default body file is missing the default-body cases are SKIPPED WITH A LOUD REASON
 (set ATLAS_REQUIRE_DEFAULT=1 to make them fail instead): the default body is meant to be committed.
+``ATLAS_TEST_DEFAULT_MODEL=PATH`` runs the default-body cases on another file (a fresh build).
 """
 
 import os
@@ -33,6 +34,9 @@ def test_model_path(tmp_path_factory):
 
 
 def _default_path_or_skip():
+    override = os.environ.get("ATLAS_TEST_DEFAULT_MODEL")  # e.g. a fresh build not yet committed
+    if override:
+        return override
     path = default_model_path()
     if not path.is_file():
         if os.environ.get("ATLAS_REQUIRE_DEFAULT") == "1":

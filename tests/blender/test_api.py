@@ -114,3 +114,16 @@ def test_pose_preset_does_not_apply(test_model_path):
     api.reset_params(rig, ("pose",))
     with pytest.raises(ValueError):
         api.reset_params(rig, ("wings",))
+
+
+def test_create_from_edit_and_pose_mode(test_model_path):
+    bpy.ops.mesh.primitive_cube_add()
+    cube = bpy.context.active_object
+    bpy.ops.object.mode_set(mode="EDIT")
+    rig = api.create_human(bpy.context, model=test_model_path)
+    assert cube.mode == "OBJECT" and rig.mode == "OBJECT"
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="POSE")
+    rig2 = api.create_human(bpy.context, model=test_model_path)
+    assert rig2 != rig and len(rig2.data.bones) == len(rig.data.bones)
+    assert bpy.context.view_layer.objects.active == rig2

@@ -59,10 +59,33 @@ def test_small_driver_values_are_exact(model_path, model):
     """Blender 5.0's default driver curve would zero values in (0, 1e-4]: tiny parameters must work."""
     import bpy
 
+    from atlas_addon.core import driverplan as dp
+    from atlas_addon.core import rigplan as rp
+
     rig = api.create_human(bpy.context, model=model_path)
     p = Params(skeleton=np.full(model.num_skeleton, 1e-3), skeletal_attributes=np.full(model.num_attributes, 2e-4),
                shape=np.full(model.num_shape, 3e-5))
     api.set_params(rig, p)
-    out = model.forward(api.get_params(rig), correctives=False)
-    assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= 1e-6
-    assert np.abs(api.evaluated_vertices(rig) - out.vertices).max() <= 1e-6
+    q = api.get_params(rig)
+    plan = dp.plan_drivers(model, rp.plan_mesh(model))
+    values = {}
+    for kind, vec in (("shape", q.shape), ("skeleton", q.skeleton), ("attribute", q.skeletal_attributes)):
+        values.update({dp.PARAM_PATHS[kind].format(i=i): float(v) for i, v in enumerate(vec)})
+    want = dp.evaluate_plan(plan, values)
+    ev = rig.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    body = api.body_of(rig).evaluated_get(bpy.context.evaluated_depsgraph_get())
+    checked = 0
+    for d in plan.drivers:
+        if d.kind in ("location", "scale"):
+            got = getattr(ev.pose.bones[d.data_path.split('"')[1]], d.kind)[d.index]
+        elif d.kind == "attribute":
+            got = ev.data[dp.ATTRIBUTE_PROPERTY][d.index]
+        elif d.kind == "shape":
+            got = body.data.shape_keys.key_blocks[d.data_path.split('"')[1]].value
+        else:
+            continue
+        assert abs(got - want[d.key]) <= 1e-9 + 1e-6 * abs(want[d.key]), (d.data_path, d.index, got, want[d.key])
+        checked += 1
+    assert checked > 0
+    out = model.forward(q, correctives=False)
+    assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= TOL

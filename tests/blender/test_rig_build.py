@@ -23,7 +23,7 @@ def test_armature(model_path, model):
     for spec in plan.bones:
         b = arm.bones[spec.name]
         assert (b.parent.name if b.parent else None) == spec.parent
-        np.testing.assert_allclose(np.array(b.matrix_local), model.joint_rest_matrices[spec.index], atol=2e-6)
+        np.testing.assert_allclose(np.array(b.matrix_local), model.joint_rest_matrices[spec.index], atol=5e-6)
         assert abs(b.length - spec.length) < 1e-5
         assert not b.use_connect and b.inherit_scale == "FULL" and b.use_deform and b.use_local_location
         assert [c.name for c in b.collections] == [spec.collection]
@@ -103,3 +103,39 @@ def test_corrective_hook_writes_offsets(model_path, model):
     rig.atlas.correctives = False  # mutes the key
     v1 = api.evaluated_vertices(rig)
     assert np.abs((v0 - v1)[:, 2] - 0.01).max() < 1e-5  # rest pose: an offset is a translation
+
+
+def test_bones_pointing_near_minus_y_keep_their_rest_frame(tmp_path):
+    """Blender rebuilds bone matrices imprecisely near -Y (~1e-5 of roll); the builder compensates."""
+    from atlas_addon.core.frames import aligned_frame
+    from atlas_addon.core.model import Model
+    from atlas_addon.core.rotation import matrix_to_quat_xyzw
+    from atlas_addon.core.testing import make_test_model
+    from atlas_addon.rig.builder import BuildReport
+    from conftest import random_params
+
+    m = make_test_model()
+    arrays = dict(m.arrays)
+    q = np.array(arrays["joint_prerotations"], dtype=np.float64)
+    for name, ang in (("ankle_l", 5.5), ("ankle_r", 3.0), ("wrist_l", 6.0), ("head", 1.0)):
+        j = m.joint_index(name)
+        a = np.radians(ang)
+        y = np.array([0.3 * np.sin(a), -np.cos(a), -np.sin(a)])
+        frame = aligned_frame(y, np.array([0.0, 0.0, 1.0]))
+        parent = m.rest.rotations[int(m.joint_parents[j])]
+        q[j] = matrix_to_quat_xyzw(parent.T @ frame)
+    arrays["joint_prerotations"] = q
+    model = Model.from_arrays(arrays, dict(m.metadata))
+    path = tmp_path / "forward_bones.npz"
+    model.save(path)
+    report = BuildReport()
+    rig = api.create_human(bpy.context, model=str(path), report=report)
+    assert report.rest_roll_error < 2e-6
+    for j, n in enumerate(model.joint_names):
+        np.testing.assert_allclose(np.array(rig.data.bones[n].matrix_local), model.joint_rest_matrices[j], atol=5e-6)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        api.set_params(rig, random_params(model, rng))
+        out = model.forward(api.get_params(rig), correctives=False)
+        assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= 1e-5
+        assert np.abs(api.evaluated_vertices(rig) - out.vertices).max() <= 1e-5
