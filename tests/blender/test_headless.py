@@ -91,3 +91,18 @@ def test_blender_style_argv(monkeypatch):
                                       "--pose", "t", "--no-render"])
     args = make_human.parse_args()
     assert args.random == 5 and args.pose == "t" and args.no_render
+
+
+def test_headless_on_each_model_with_usd(model_path, model, tmp_path):
+    """Every model (the default body included): no render, USD export read back by pxr."""
+    proc = _run(["--model", model_path, "--preset", model.preset_names[0], "--pose", "t", "--no-render",
+                 "--export", "usd", "--out", str(tmp_path)], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((tmp_path / "ATLAS.json").read_text())
+    assert summary["model"]["joints"] == model.num_joints and summary["pose"] == "t"
+    from pxr import Usd, UsdSkel
+
+    stage = Usd.Stage.Open(summary["files"]["usd"])
+    skel = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    joints = [str(j).split("/")[-1] for j in skel.GetJointsAttr().Get()]
+    assert sorted(joints) == sorted(model.joint_names)
