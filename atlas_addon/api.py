@@ -22,7 +22,7 @@ import bpy
 import numpy as np
 
 from .bridge import armature_io, mesh_io
-from .core import Model, Params
+from .core import Model, Params, default_model_path
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
@@ -44,17 +44,23 @@ def _context_scene(context_or_scene):
 
 
 def _resolve(model) -> tuple[Model, str]:
-    """(Model, path string to store on the character) from None / path / Model."""
+    """(Model, path string to store on the character) from None / path / Model. The built-in body is
+    stored as "" so characters survive add-on updates and moves."""
     if model is None:
-        return character.resolve_model(""), ""
+        model = character.default_model_setting()  # the preferences' default file, or ""
+        if not model:
+            return character.resolve_model(""), ""
     if isinstance(model, Model):
         if model.path is None:
             raise AtlasModelError("a Model built in memory cannot be stored on a character: save it to an .npz "
                                   "file (Model.save) and pass the path, or pass a Model loaded from a file")
-        return model, str(Path(model.path).resolve())
+        path = str(Path(model.path).resolve())
+        return model, "" if path == str(default_model_path().resolve()) else path
     path = str(model)
     if not path.startswith("//"):  # keep blend-relative paths; make others absolute (cwd-independent)
         path = str(Path(path).expanduser().resolve())
+        if path == str(default_model_path().resolve()):
+            path = ""
     return character.resolve_model(path), path
 
 

@@ -62,9 +62,13 @@ def _prefs_default_model() -> str:
     return prefs.default_model_path if prefs is not None else ""
 
 
+def default_model_setting() -> str:
+    """Model file for new characters: the preferences' default file, or "" (the built-in body)."""
+    return _prefs_default_model()
+
+
 def resolve_model(path: str | None = ""):
-    """Model for a stored path ('' = preferences default, else the built-in body). Cached by the core."""
-    path = path or _prefs_default_model()
+    """Model for a stored path ("" = the built-in body; "//…" = relative to the .blend). Cached by the core."""
     if path:
         return load_model(bpy.path.abspath(path))
     return load_model(None)
@@ -93,8 +97,9 @@ def fingerprint_mismatch(rig, model) -> bool:
 
 
 def preset_names_for(path: str) -> list[str]:
+    """Preset names of the model new characters would use ("" = the preferences' default or built-in)."""
     try:
-        return list(resolve_model(path).preset_names)
+        return list(resolve_model(path or default_model_setting()).preset_names)
     except Exception:  # noqa: BLE001 - the UI lists no presets for a broken/missing model
         return []
 
