@@ -14,7 +14,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import atlas_addon  # noqa: E402
-from atlas_addon.core import Params, load_model  # noqa: E402
+from atlas_addon.core import load_model  # noqa: E402
 from atlas_addon.core.model import default_model_path  # noqa: E402
 from atlas_addon.core.testing import make_test_model  # noqa: E402
 from atlas_addon.operators import base as op_base  # noqa: E402
@@ -63,19 +63,6 @@ def empty_file():
     bpy.ops.wm.read_homefile(use_empty=True)
     yield
     op_base.RERAISE = True
-
-
-def random_params(model, rng, pose_scale=0.4) -> Params:
-    """Random parameters covering every field (within the property ranges)."""
-    return Params(
-        shape=rng.normal(0, 1.5, model.num_shape),
-        expression=rng.uniform(-0.2, 1.2, model.num_expression),
-        skeleton=rng.normal(0, 1.2, model.num_skeleton),
-        skeletal_attributes=rng.normal(0, 0.12, model.num_attributes),
-        pose=rng.normal(0, pose_scale, (model.num_joints, 3)),
-        global_rotation=rng.normal(0, 0.6, 3),
-        global_translation=rng.normal(0, 1.0, 3),
-    )
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ from atlas_addon.core import Params, load_model
 from atlas_addon.core.errors import AtlasError, AtlasModelError, ParamsError
 from atlas_addon.core.measure import measure
 from atlas_addon.core.testing import make_test_model
-from conftest import random_params
+from atlas_bpy_helpers import random_params
 
 
 def test_get_set_round_trip(model_path, model, rng):

@@ -6,7 +6,7 @@ import numpy as np
 from atlas_addon import api
 from atlas_addon.drivers import apply as drivers_apply
 from atlas_addon.rig import character
-from conftest import random_params
+from atlas_bpy_helpers import random_params
 
 
 def test_two_characters_are_independent(model_path, model, rng):

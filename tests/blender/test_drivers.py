@@ -12,7 +12,7 @@ from atlas_addon.core import rigplan as rp
 from atlas_addon.core.testing import make_test_model
 from atlas_addon.drivers import apply as drivers_apply
 from atlas_addon.rig import character
-from conftest import random_params
+from atlas_bpy_helpers import random_params
 
 
 def _drivers(rig):

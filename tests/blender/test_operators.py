@@ -108,7 +108,7 @@ def test_operators_need_a_character():
 
 
 def test_reset_groups(test_model_path, rng):
-    from conftest import random_params
+    from atlas_bpy_helpers import random_params
 
     bpy.ops.atlas.add_human(model_path=test_model_path)
     rig = _rig()

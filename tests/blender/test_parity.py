@@ -4,7 +4,7 @@ import numpy as np
 
 from atlas_addon import api
 from atlas_addon.core import Params
-from conftest import random_params
+from atlas_bpy_helpers import random_params
 
 N_SETS = 20
 TOL = 1e-5  # m (vertices) and matrix entries

@@ -7,7 +7,7 @@ import pytest
 import atlas_addon
 from atlas_addon import api, registration
 from atlas_addon.core import Params
-from conftest import random_params
+from atlas_bpy_helpers import random_params
 
 
 def _state():

@@ -112,7 +112,7 @@ def test_bones_pointing_near_minus_y_keep_their_rest_frame(tmp_path):
     from atlas_addon.core.rotation import matrix_to_quat_xyzw
     from atlas_addon.core.testing import make_test_model
     from atlas_addon.rig.builder import BuildReport
-    from conftest import random_params
+    from atlas_bpy_helpers import random_params
 
     m = make_test_model()
     arrays = dict(m.arrays)
