@@ -20,7 +20,7 @@ from .errors import AtlasModelError, DefaultModelMissingError, ModelFormatError
 from .kinematics import SkeletonState, depth_levels, forward_kinematics
 from .params import Params
 from .rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix
-from .skinning import dense_weights, linear_blend_skinning, skin_matrices
+from .skinning import SkinSlots, linear_blend_skinning, skin_matrices
 
 __all__ = ["Model", "Output", "load_model", "default_model_path"]
 
@@ -111,7 +111,7 @@ class Model:
                                        np.ones(J), levels=self._levels)
         self.joint_rest_matrices = self.rest.matrices
         self.inverse_bind = np.linalg.inv(self.joint_rest_matrices)
-        self._dense_skin = dense_weights(self.skin_indices, self.skin_weights, J)
+        self._skin_slots = SkinSlots(self.skin_indices, self.skin_weights)
         self.correctives = CorrectiveNetwork.from_arrays(a, self.num_vertices)
         # keypoints
         self.keypoint_names: list[str] = list(metadata.get("keypoint_names", []))
@@ -120,6 +120,10 @@ class Model:
             ki = np.asarray(a["keypoint_indices"], dtype=np.int64)
             np.add.at(kp, (ki[0], ki[1]), np.asarray(a["keypoint_weights"], dtype=np.float64))
             self.keypoint_regressor = kp
+            used = np.nonzero(np.any(kp[:, :self.num_vertices] != 0, axis=0))[0]
+            self._kp_vertex_cols = used
+            self._kp_vertex_weights = kp[:, used]
+            self._kp_joint_weights = kp[:, self.num_vertices:]
         else:
             self.keypoint_regressor = None
         self.end_site_names: list[str] = list(metadata.get("end_site_names", []))
@@ -128,6 +132,19 @@ class Model:
         self.preset_names: list[str] = list(metadata.get("preset_names", []))
         self.lod_names: list[str] = list(metadata.get("lod_names", []))
         self._lock = threading.Lock()
+
+    @property
+    def dense_skin_weights(self) -> np.ndarray:
+        """Dense (V, J) float32 skin-weight matrix (built on first use; for analysis and tools)."""
+        dense = getattr(self, "_dense_cache", None)
+        if dense is None:
+            dense = np.zeros((self.num_vertices, self.num_joints), dtype=np.float32)
+            rows = np.repeat(np.arange(self.num_vertices), self.skin_indices.shape[1])
+            np.add.at(dense, (rows, self.skin_indices.reshape(-1)), self.skin_weights.reshape(-1))
+            self._dense_cache = dense
+        return dense
+
+    _dense_skin = dense_skin_weights  # backwards-compatible private alias
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -314,7 +331,11 @@ class Model:
         p = params.resolved(self)
         x = self.template.copy()
         if self.num_shape and p.shape.any():
-            x += np.tensordot(p.shape.astype(np.float32), self.shape_basis, axes=(0, 0))
+            nz = np.nonzero(p.shape)[0]
+            if nz.size == self.num_shape:
+                x += np.tensordot(p.shape.astype(np.float32), self.shape_basis, axes=(0, 0))
+            else:
+                x += np.tensordot(p.shape[nz].astype(np.float32), self.shape_basis[nz], axes=(0, 0))
         for m in np.nonzero(p.expression)[0]:
             verts, deltas = self.expression_delta(int(m))
             x[verts] += np.float32(p.expression[m]) * deltas
@@ -326,14 +347,13 @@ class Model:
 
     def skin(self, rest_vertices: np.ndarray, state: SkeletonState) -> np.ndarray:
         return linear_blend_skinning(rest_vertices, skin_matrices(state.matrices, self.inverse_bind),
-                                     self._dense_skin, self.skin_indices, self.skin_weights)
+                                     self._skin_slots)
 
     def regress_keypoints(self, vertices: np.ndarray, joint_positions: np.ndarray) -> np.ndarray | None:
         if self.keypoint_regressor is None:
             return None
-        V = self.num_vertices
-        return self.keypoint_regressor[:, :V] @ vertices.astype(np.float64) + \
-            self.keypoint_regressor[:, V:] @ joint_positions
+        return (self._kp_vertex_weights @ np.asarray(vertices, dtype=np.float64)[self._kp_vertex_cols]
+                + self._kp_joint_weights @ joint_positions)
 
     def forward(self, params: Params | None = None, correctives: bool = True) -> Output:
         """Evaluate the posed, shaped body. ``correctives=False`` skips the pose correctives."""
