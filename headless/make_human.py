@@ -7,7 +7,8 @@ Run with the bpy module (the project venv) or inside Blender::
 
 Options: ``--preset NAME`` or ``--random SEED`` (default: the mean body), ``--model PATH`` (an ATLAS
 model file; default: the built-in body), ``--params FILE.json`` (full parameters, ``Params.to_dict``
-format; applied on top of the identity), ``--pose rest|a|t|demo``, ``--name``, ``--out DIR``,
+format; applied on top of the identity), ``--expression NAME=VALUE`` (repeatable),
+``--pose rest|a|t|demo``, ``--name``, ``--out DIR``,
 ``--resolution PX`` (preview height, default 1024), ``--no-render``, ``--export fbx,glb,usd``
 (plain Blender exporters; see ``export_files``). Prints progress; exits non-zero with a message on
 errors (a bad model file, an unknown preset, ...).
@@ -47,6 +48,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     who.add_argument("--random", type=int, metavar="SEED", help="random identity from the model prior")
     ap.add_argument("--model", help="ATLAS model file (.npz); default: the built-in body")
     ap.add_argument("--params", help="JSON file with parameters (Params.to_dict format)")
+    ap.add_argument("--expression", action="append", default=[], metavar="NAME=VALUE",
+                    help="set an expression, e.g. --expression mouthSmileLeft=0.5 (repeatable)")
     ap.add_argument("--pose", choices=sorted(POSES), default="rest", help="pose preset (default: rest)")
     ap.add_argument("--name", default="ATLAS", help="object name of the character")
     ap.add_argument("--out", default="out", help="output directory (default: out/)")
@@ -114,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     import atlas_addon
     from atlas_addon import api
     from atlas_addon.core import Params
-    from atlas_addon.core.errors import AtlasError
+    from atlas_addon.core.errors import AtlasError, ParamsError
     from atlas_addon.core.measure import measure
     from atlas_addon.rig import builder
 
@@ -151,6 +154,17 @@ def main(argv: list[str] | None = None) -> int:
             if extra.pose.size:
                 p.pose = e.pose
             p.global_rotation, p.global_translation = e.global_rotation, e.global_translation
+            api.set_params(rig, p)
+        if args.expression:
+            p = api.get_params(rig)
+            for item in args.expression:
+                name, _, value = item.partition("=")
+                if name not in model.expression_names:
+                    raise ParamsError(f"model '{model.name}' has no expression {name!r}")
+                try:
+                    p.expression[model.expression_names.index(name)] = float(value)
+                except ValueError:
+                    raise ParamsError(f"--expression {item!r}: the value is not a number") from None
             api.set_params(rig, p)
         if args.pose != "rest":
             p = api.get_params(rig)

@@ -599,8 +599,9 @@ def pose_preset(model, params: Params | None, kind: str) -> np.ndarray:
         a = np.radians(down)
         u = np.array([sign * np.cos(a), 0.0, -np.sin(a)])
         _aim(model, p, chain.upper, chain.lower, u)
-        if kind == "DEMO":
-            u2 = np.array([sign * np.cos(a) * 0.8, -0.55, -np.sin(a)])  # forearms forward
+        if kind == "DEMO":  # forearms forward, the left one more (a relaxed, asymmetric stance)
+            fwd = 1.0 if chain.side == "L" else 0.45
+            u2 = np.array([sign * np.cos(a) * 0.7, -fwd, -np.sin(a) * 0.9])
             _aim(model, p, chain.lower, chain.hand, u2 / np.linalg.norm(u2))
         else:
             _aim(model, p, chain.lower, chain.hand, u)
@@ -629,6 +630,9 @@ def _demo_extras(model, p: Params) -> None:
     if head >= 0:
         p.pose[head, 1] += 0.35
         p.pose[head, 0] += 0.08
+    spines = [j for j, n in enumerate(names) if "spine" in name_tokens(n) or "chest" in name_tokens(n)]
+    for j in spines:  # a slight torso twist towards the raised knee
+        p.pose[j, 1] += -0.12 / max(len(spines), 1)
     for j, n in enumerate(names):
         t = set(name_tokens(n))
         if t & {"index", "middle", "ring", "pinky"} and not t & {"meta", "metacarpal"}:
