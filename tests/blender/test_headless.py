@@ -20,7 +20,7 @@ def _run(args, cwd):
 def headless_run(tmp_path_factory, test_model_path):
     out = tmp_path_factory.mktemp("headless")
     proc = _run(["--model", test_model_path, "--random", "3", "--pose", "demo", "--out", str(out),
-                 "--resolution", "160", "--export", "fbx,glb"], cwd=out)
+                 "--resolution", "160", "--export", "fbx,glb", "--expression", "jawOpen=0.5"], cwd=out)
     return proc, out
 
 
@@ -58,6 +58,7 @@ def test_outputs(headless_run, test_model_path):
     p = Params.from_dict(summary["params"])
     np.testing.assert_allclose(p.skeleton, model.sample_params(3).skeleton, atol=1e-6)
     assert p.pose.any()
+    assert p.expression[model.expression_names.index("jawOpen")] == pytest.approx(0.5)
 
 
 def test_blend_reopens_with_working_drivers(headless_run, test_model_path):
@@ -79,6 +80,9 @@ def test_blend_reopens_with_working_drivers(headless_run, test_model_path):
 def test_errors_exit_nonzero(tmp_path, test_model_path):
     proc = _run(["--model", test_model_path, "--preset", "nope", "--out", str(tmp_path), "--no-render"], cwd=tmp_path)
     assert proc.returncode == 2 and "no preset 'nope'" in proc.stdout
+    proc = _run(["--model", test_model_path, "--expression", "frown=1", "--out", str(tmp_path), "--no-render"],
+                cwd=tmp_path)
+    assert proc.returncode == 2 and "no expression 'frown'" in proc.stdout
     proc = _run(["--export", "obj"], cwd=tmp_path)
     assert proc.returncode != 0 and "unknown export format" in proc.stderr
 
