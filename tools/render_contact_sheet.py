@@ -47,6 +47,7 @@ def setup_scene(width: int, height: int):
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
     scene.render.image_settings.color_mode = "RGB"
+    scene.render.image_settings.compression = 100
     scene.display.render_aa = "16"
     sh = scene.display.shading
     sh.light = "STUDIO"

@@ -341,3 +341,11 @@ def test_heldout_skeleton_basis(heldout):
     assert heldout.joint_err_pca16_vs_fit[:, :J].mean() * 1e3 < 1.0  # 16 comps reproduce the 76-attribute fit
     assert heldout.joint_err_fit76[:, :J].mean() * 1e3 < 6.0  # the attribute model vs the true joints
     assert abs(heldout.joint_err_pca16[:, :J].mean() - heldout.joint_err_fit76[:, :J].mean()) * 1e3 < 0.5
+
+
+def test_docs_name_every_joint_and_attribute(model):
+    text = (REPO / "docs" / "skeleton.md").read_text(encoding="utf-8")
+    for name in model.joint_names + model.attribute_names + model.end_site_names:
+        assert f"`{name}`" in text, name
+    assert (REPO / "docs" / "images" / "default_contact_sheet.png").is_file()
+    assert (REPO / "docs" / "images" / "default_components.png").is_file()

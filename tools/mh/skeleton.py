@@ -209,7 +209,7 @@ def _attributes() -> list[AttributeDef]:
         for f in FINGERS:
             ln(f"length_{f}_metacarpal_{s}", "fingers", [f"{f}_01_{s}"], f"{f} metacarpal")
             ln(f"length_{f}_proximal_{s}", "fingers", [f"{f}_02_{s}"], f"{f} proximal phalanx")
-            ln(f"length_{f}_middle_{s}", "fingers", [f"{f}_03_{s}"], f"{f} middle phalanx")
+            ln(f"length_{f}_intermediate_{s}", "fingers", [f"{f}_03_{s}"], f"{f} intermediate (middle) phalanx")
     return A
 
 
