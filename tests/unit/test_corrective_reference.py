@@ -17,8 +17,8 @@ def setup():
     return model, deformer, RegionCache(model, deformer)
 
 
-def _scenario(model, deformer, name):
-    return next(s for s in scenarios(model, deformer) if s.name == name)
+def _scenarios(model, deformer, kind, joints):
+    return [s for s in scenarios(model, deformer) if s.kind == kind and model.joint_names[s.joint] in joints]
 
 
 def test_quaternions_match_matrices():
@@ -65,8 +65,10 @@ def test_targets_reproduce_reference_through_lbs(setup):
 
 def test_reference_keeps_elbow_and_knee_volume(setup):
     model, deformer, cache = setup
-    for name in ("elbow flexion 120°", "knee flexion 120°", "elbow flexion 90°"):
-        sc = _scenario(model, deformer, name)
+    found = _scenarios(model, deformer, "volume", ("elbow_l", "knee_l"))
+    assert len(found) == 2  # the test model's limits (±86°) clip 90° and 120° to the same pose
+    for sc in found:
+        name = sc.name
         v = evaluate_scenario(cache, sc, {"lbs": deformer.lbs(sc.pose), "ref": deformer.reference(sc.pose)})
         assert v["lbs"]["volume_change_pct"] < -10.0, (name, v)  # LBS collapses
         assert abs(v["ref"]["volume_change_pct"]) < 1.0, (name, v)
@@ -74,7 +76,7 @@ def test_reference_keeps_elbow_and_knee_volume(setup):
 
 def test_reference_has_no_candy_wrapper(setup):
     model, deformer, cache = setup
-    sc = _scenario(model, deformer, "wrist twist 90°")
+    sc, = _scenarios(model, deformer, "twist", ("wrist_l",))
     v = evaluate_scenario(cache, sc, {"lbs": deformer.lbs(sc.pose), "ref": deformer.reference(sc.pose)})
     assert v["lbs"]["radius_ratio_min"] < 0.75
     assert v["ref"]["radius_ratio_min"] > 0.85 and abs(v["ref"]["radius_ratio_mean"] - 1.0) < 0.1

@@ -166,7 +166,7 @@ def test_shipped_correctives_reduce_heldout_error():
     J = model.num_joints
     poses = []
     for name, ax, deg in (("elbow_l", 0, 110), ("knee_r", 0, 100), ("shoulder_l", 2, 40), ("hip_l", 0, 70),
-                          ("wrist_r", 1, 60), ("spine_02", 0, 25)):
+                          ("forearm_twist_r", 1, 60), ("spine_02", 0, 25), ("index_01_l", 0, 70), ("neck_02", 0, 20)):
         if name in model.joint_names:
             p = np.zeros((J, 3))
             j = model.joint_index(name)

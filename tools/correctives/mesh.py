@@ -183,6 +183,49 @@ def region_volume(x: np.ndarray, faces: np.ndarray, loops: list[np.ndarray] | No
     return float(vol / 6.0)
 
 
+class ClosedPatch:
+    """Fast repeated :func:`region_volume` of one patch (local vertex arrays, vectorised caps)."""
+
+    def __init__(self, faces: np.ndarray, loops: list[np.ndarray] | None = None):
+        f = np.asarray(faces, dtype=np.int64)
+        if loops is None:
+            loops = boundary_loops(f)
+        self.vertices = np.unique(f)
+        self.faces = np.searchsorted(self.vertices, f)
+        caps = [lp for lp in loops]
+        self.cap = (np.searchsorted(self.vertices, np.concatenate(caps)) if caps else np.zeros((0, 2), np.int64))
+        self.cap_loop = np.concatenate([np.full(lp.shape[0], i) for i, lp in enumerate(caps)]) if caps else \
+            np.zeros(0, np.int64)
+        lv = [np.unique(lp) for lp in caps]
+        self.loop_vertices = np.searchsorted(self.vertices, np.concatenate(lv)) if lv else np.zeros(0, np.int64)
+        self.loop_of_vertex = np.concatenate([np.full(v.size, i) for i, v in enumerate(lv)]) if lv else \
+            np.zeros(0, np.int64)
+        self.num_loops = len(caps)
+        self.loop_counts = np.bincount(self.loop_of_vertex, minlength=self.num_loops).astype(np.float64)
+
+    def volume_local(self, xl: np.ndarray) -> float:
+        """Volume from the patch's own vertex positions ``xl`` (len(self.vertices), 3)."""
+        o = xl.mean(axis=0)
+        y = xl - o
+        a, b, c = y[self.faces[:, 0]], y[self.faces[:, 1]], y[self.faces[:, 2]]
+        vol = np.einsum("ij,ij->", a, _cross(b, c))
+        if self.num_loops:
+            apex = np.stack([np.bincount(self.loop_of_vertex, weights=y[self.loop_vertices, k],
+                                         minlength=self.num_loops) for k in range(3)], axis=1)
+            apex /= self.loop_counts[:, None]
+            p, q = y[self.cap[:, 1]], y[self.cap[:, 0]]
+            vol += np.einsum("ij,ij->", p, _cross(q, apex[self.cap_loop]))
+        return float(vol / 6.0)
+
+    def volume(self, x: np.ndarray) -> float:
+        return self.volume_local(np.asarray(x, dtype=np.float64)[self.vertices])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
 def penetration(x: np.ndarray, normals: np.ndarray, query: np.ndarray, surface: np.ndarray,
                 exclude: np.ndarray, radius: float) -> tuple[int, float]:
     """Self-intersection proxy: vertices of ``query`` lying behind a nearby surface vertex.

@@ -79,32 +79,41 @@ def raise_axis(model: Model, deformer: ReferenceDeformer, j: int, angle: float) 
 
 
 def scenarios(model: Model, deformer: ReferenceDeformer) -> list[Scenario]:
+    """The fixed measurement poses. Angles are clipped to the model's pose limits (the name
+    carries the angle actually used)."""
     J = model.num_joints
     out: list[Scenario] = []
+    lo = np.asarray(model.arrays.get("pose_limit_min", np.full((J, 3), -np.pi)))
+    hi = np.asarray(model.arrays.get("pose_limit_max", np.full((J, 3), np.pi)))
 
-    def pose_of(j: int, ax: int, deg: float) -> np.ndarray:
+    def add(label: str, kind: str, j: int, ax: int, deg: float) -> None:
+        a = float(np.clip(np.radians(deg), lo[j, ax], hi[j, ax]))
+        if abs(a) < np.radians(5.0):
+            return
         p = np.zeros((J, 3))
-        p[j, ax] = np.radians(deg)
-        return p
+        p[j, ax] = a
+        if any(sc.kind == kind and sc.joint == j and np.array_equal(sc.pose, p) for sc in out):
+            return
+        out.append(Scenario(f"{label} {abs(np.degrees(a)):.0f}°", kind, j, p, abs(np.degrees(a))))
 
-    for label, names in [("elbow", ("elbow_l",)), ("knee", ("knee_l",)), ("hip", ("hip_l", "upperleg_l"))]:
-        j = _first(model, *names)
-        if j is None:
-            continue
-        for deg in (90.0, 120.0):
-            out.append(Scenario(f"{label} flexion {deg:.0f}°", "volume", j, pose_of(j, 0, deg), deg))
-    for label, names in [("forearm twist", ("forearm_twist_l",)), ("wrist twist", ("wrist_l",)),
-                         ("upper-arm twist", ("upperarm_twist_l",))]:
+    for label, names in [("elbow flexion", ("elbow_l",)), ("knee flexion", ("knee_l",)),
+                         ("hip flexion", ("hip_l", "upperleg_l"))]:
         j = _first(model, *names)
         if j is not None:
-            out.append(Scenario(f"{label} 90°", "twist", j, pose_of(j, 1, 90.0), 90.0))
+            for deg in (90.0, 120.0):
+                add(label, "volume", j, 0, deg)
+    for label, names in [("forearm twist", ("forearm_twist_l",)), ("wrist twist", ("wrist_l",)),
+                         ("upper-arm twist", ("upperarm_twist_l",)), ("thigh twist", ("thigh_twist_l",))]:
+        j = _first(model, *names)
+        if j is not None:
+            add(label, "twist", j, 1, 90.0)
     j = _first(model, "hip_l")
     if j is not None:
-        out.append(Scenario("hip flexion 120°", "penetration", j, pose_of(j, 0, 120.0), 120.0))
+        add("hip flexion", "penetration", j, 0, 120.0)
     j = _first(model, "shoulder_l")
     if j is not None:
-        ax, sg = raise_axis(model, deformer, j, np.radians(60.0))
-        out.append(Scenario("shoulder raise 60°", "penetration", j, pose_of(j, ax, sg * 60.0), 60.0))
+        ax, sg = raise_axis(model, deformer, j, np.radians(90.0))
+        add("shoulder raise", "penetration", j, ax, sg * 90.0)
     return out
 
 
@@ -207,11 +216,14 @@ def locality(model: Model, evaluate, joint_name: str = "elbow_l", angles_deg=(45
     j = model.joint_index(joint_name)
     side = side_of_joints(model)
     dom = np.argmax(dense_skin(model), axis=1)
-    head_j = [k for k, n in enumerate(model.joint_names) if joint_part(n) == "head"]
-    head_root = [k for k in head_j if model.joint_parents[k] not in head_j]
-    head = set()
-    for k in head_root:
-        head |= set(subtree(model.joint_parents, k).tolist())
+    if "head" in model.joint_names:  # the head itself (jaw, eyes), not the neck
+        head = set(subtree(model.joint_parents, model.joint_index("head")).tolist())
+    else:
+        head_j = [k for k, n in enumerate(model.joint_names) if joint_part(n) == "head"]
+        head = set()
+        for k in head_j:
+            if model.joint_parents[k] not in head_j:
+                head |= set(subtree(model.joint_parents, k).tolist())
     opposite = side[dom] == -side[j] if side[j] != 0 else np.zeros(dom.size, dtype=bool)
     head_mask = np.isin(dom, sorted(head))
     worst_opp, worst_head = 0.0, 0.0

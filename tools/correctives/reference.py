@@ -30,7 +30,7 @@ from atlas_addon.core.model import Model
 from atlas_addon.core.params import Params
 from atlas_addon.core.skinning import skin_matrices
 
-from .mesh import Adjacency, adjacency, boundary_loops, region_volume, smooth, tangent_frames, vertex_normals
+from .mesh import Adjacency, ClosedPatch, adjacency, boundary_loops, smooth, tangent_frames, vertex_normals
 
 __all__ = ["ReferenceSettings", "ReferenceDeformer", "matrices_to_quats", "quat_mul", "dqs"]
 
@@ -121,13 +121,18 @@ def _vertex_areas(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.bincount(faces.reshape(-1), weights=np.repeat(fa, 3), minlength=x.shape[0])
 
 
+def _vertex_areas_local(xl: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    a, b, c = xl[faces[:, 0]], xl[faces[:, 1]], xl[faces[:, 2]]
+    fa = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1) / 3.0
+    return np.bincount(faces.reshape(-1), weights=np.repeat(fa, 3), minlength=xl.shape[0])
+
+
 @dataclass
 class VolumeRegion:
     joint: int
-    vertices: np.ndarray
+    vertices: np.ndarray  # = patch.vertices
     psi: np.ndarray
-    faces: np.ndarray
-    loops: list
+    patch: "ClosedPatch"
     rest_volume: float
     max_offset: float
 
@@ -140,10 +145,15 @@ class ReferenceSettings:
     smooth_iterations: int = 12
     smooth_step: float = 0.5
     restore_volume: bool = True
+    max_inflation: float = 0.3  # largest normal offset of the restoration, x the seam-ring radius
 
     def to_dict(self) -> dict:
-        return {"method": self.method, "smooth_iterations": self.smooth_iterations,
-                "smooth_step": self.smooth_step, "restore_volume": self.restore_volume}
+        return {k: getattr(self, k) for k in ("method", "smooth_iterations", "smooth_step", "restore_volume",
+                                              "max_inflation")}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ReferenceSettings":
+        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
 
 
 @dataclass
@@ -229,14 +239,14 @@ class ReferenceDeformer:
             faces = self.faces[np.all(sel[self.faces], axis=1)]
             if faces.shape[0] < 8:
                 continue
-            loops = boundary_loops(faces)
-            v0 = region_volume(self.rest, faces, loops)
-            verts = np.unique(faces)
+            patch = ClosedPatch(faces, boundary_loops(faces))
+            v0 = patch.volume(self.rest)
+            verts = patch.vertices
             area = _vertex_areas(self.rest, faces)[verts]
             if v0 <= 0.1 * area.sum() * ring_r:  # a thin sheet, not a solid: volume is meaningless
                 continue
             psi = (1.0 - reg.geodesic[verts] / r) ** 2
-            out.append(VolumeRegion(j, verts, psi, faces, loops, v0, 0.25 * ring_r))
+            out.append(VolumeRegion(j, verts, psi, patch, v0, self.settings.max_inflation * ring_r))
         return out
 
     def restore_volume(self, x: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -250,18 +260,17 @@ class ReferenceDeformer:
         normals = vertex_normals(x, self.faces)
         for vr in active:
             disp = vr.psi[:, None] * normals[vr.vertices]
-            base = x[vr.vertices].copy()
+            base = x[vr.vertices]
 
             def vol(alpha: float) -> float:
-                x[vr.vertices] = base + alpha * disp
-                return region_volume(x, vr.faces, vr.loops)
+                return vr.patch.volume_local(base + alpha * disp)
 
             a0, f0 = 0.0, vol(0.0) - vr.rest_volume
-            area = _vertex_areas(x, vr.faces)[vr.vertices]
+            area = _vertex_areas_local(base, vr.patch.faces)
             a1 = float(np.clip(-f0 / max(float((vr.psi * area).sum()), 1e-12), -vr.max_offset, vr.max_offset))
             f1 = vol(a1) - vr.rest_volume
             for _ in range(2):
-                if abs(f1 - f0) < 1e-15:
+                if abs(f1 - f0) < 1e-15 or abs(a1) >= vr.max_offset:
                     break
                 a2 = float(np.clip(a1 - f1 * (a1 - a0) / (f1 - f0), -vr.max_offset, vr.max_offset))
                 a0, f0, a1, f1 = a1, f1, a2, vol(a2) - vr.rest_volume

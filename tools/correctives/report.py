@@ -19,7 +19,7 @@ __all__ = ["compute_metrics", "format_metrics", "settings_from_metadata"]
 
 def settings_from_metadata(model: Model) -> tuple[ReferenceSettings, TrainSettings]:
     info = model.metadata.get("correctives", {})
-    ref = ReferenceSettings(**info.get("reference", {}))
+    ref = ReferenceSettings.from_dict(info.get("reference", {}))
     tr = TrainSettings(**info.get("training", {}))
     return ref, tr
 

@@ -43,13 +43,13 @@ CM = 100.0  # training works in centimetres
 class TrainSettings:
     seed: int = 0
     hidden: int = 24
-    num_train: int = 1200
+    num_train: int = 2000
     num_holdout: int = 150
     steps: int = 1500
-    batch: int = 48
+    batch: int = 64
     lr: float = 1e-2
     lr_final_fraction: float = 0.03
-    l1: float = 2e-3  # on ReLU(A), per vertex, relative to the data term (cm² per vertex)
+    l1: float = 1e-3  # on ReLU(A), per vertex, relative to the data term (cm² per vertex)
     l2: float = 1e-5  # on P (cm²)
     init_scale: float = 1.0
     single_fraction: float = 0.45
