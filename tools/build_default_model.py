@@ -564,7 +564,8 @@ def write_model(out: Path, arrays: dict, meta: dict, keep_from: Path | None, dis
         keys = corrective_keys(src)
         if not keys:
             raise SystemExit(f"{keep_from} has no correctives block to keep")
-        if src["template"].shape != arrays["template"].shape or src["joint_parents"].shape != arrays["joint_parents"].shape:
+        if (src["template"].shape != arrays["template"].shape
+                or src["joint_parents"].shape != arrays["joint_parents"].shape):
             raise SystemExit("cannot keep correctives: vertex or joint count differs")
         for k in keys:
             arrays[k] = src[k]
@@ -607,8 +608,10 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--wheel", type=Path, help="path of anny-0.6.2-py3-none-any.whl (default: pip download into .cache/anny)")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output model file (default {DEFAULT_OUT.relative_to(REPO)})")
+    ap.add_argument("--wheel", type=Path,
+                    help="path of anny-0.6.2-py3-none-any.whl (default: pip download into .cache/anny)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                    help=f"output model file (default {DEFAULT_OUT.relative_to(REPO)})")
     ap.add_argument("--train", type=int, default=BuildConfig.train, help="bodies used to fit the bases")
     ap.add_argument("--seed", type=int, default=BuildConfig.seed)
     ap.add_argument("--shape", type=int, default=BuildConfig.num_shape, help="number of shape components (>= 32)")

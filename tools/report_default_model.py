@@ -160,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         print("     K   | 76-attribute fit  | 16-comp skeleton fit")
         for i, k in enumerate(rec.ks):
             a, b = rec.rms_fit76[i] * 1e3, rec.rms_pca16[i] * 1e3
-            print(f"    {k:3d}  | {a.mean():6.2f} [{np.percentile(a, 95):5.2f}] | {b.mean():6.2f} [{np.percentile(b, 95):5.2f}]")
+            print(f"    {k:3d}  | {a.mean():6.2f} [{np.percentile(a, 95):5.2f}] | "
+                  f"{b.mean():6.2f} [{np.percentile(b, 95):5.2f}]")
         J = model.num_joints
         for tag, e in (("76-attribute fit vs true joints", rec.joint_err_fit76),
                        ("16-comp skeleton vs true joints", rec.joint_err_pca16),
@@ -217,7 +218,8 @@ def skeleton_markdown(model: Model) -> str:
         z = R[j][:, 2]
         lim = " / ".join(f"[{lo[j, c]:.2f}, {hi[j, c]:.2f}]" for c in range(3))
         lines.append(f"| {j} | `{jd.name}` | {jd.parent or '-'} | {src} | `{jd.target}` | {jd.flexion} | "
-                     f"({t[j, 0]:+.3f}, {t[j, 1]:+.3f}, {t[j, 2]:+.3f}) | ({z[0]:+.2f}, {z[1]:+.2f}, {z[2]:+.2f}) | {lim} |")
+                     f"({t[j, 0]:+.3f}, {t[j, 1]:+.3f}, {t[j, 2]:+.3f}) | "
+                     f"({z[0]:+.2f}, {z[1]:+.2f}, {z[2]:+.2f}) | {lim} |")
     sites = model.end_site_positions(rest)
     lines += ["", "| end site | parent | location source | position (m) |", "|---|---|---|---|"]
     for e, sd in enumerate(SK.END_SITES):

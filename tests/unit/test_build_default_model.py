@@ -18,7 +18,6 @@ All of these need the anny wheel (env ATLAS_ANNY_WHEEL, .cache/anny, /tmp/anny o
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest

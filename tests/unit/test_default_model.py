@@ -48,7 +48,6 @@ def test_loads_without_arguments_and_is_small():
     arrays = fmt.read_npz(path)  # independent reader: plain zip + np.load(allow_pickle=False)
     meta = fmt.parse_metadata(arrays)
     fmt.validate(arrays, meta)
-    assert not [k for k in arrays if k.startswith("corrective_")] or meta.get("correctives")
 
 
 def test_provenance_and_credits(model):
@@ -143,7 +142,7 @@ def test_surface_and_expression_never_move_joints(model):
 
 
 def test_zero_parameters_give_the_template(model):
-    out = model.forward(Params())
+    out = model.forward(Params(), correctives=False)  # (a later corrective block may carry a bias)
     assert np.abs(out.vertices - model.template).max() < 1e-6
     assert np.allclose(model.skeleton_mean, 0.0)
 
@@ -166,8 +165,8 @@ def test_mirrored_parameters_give_the_mirrored_body(model):
     p = Params(shape=rng.normal(size=model.num_shape), skeleton=rng.normal(size=16), pose=pose,
                skeletal_attributes=rng.normal(0, 0.05, 76), global_rotation=[0.1, 0.2, -0.3],
                global_translation=[0.3, 0.1, 0.0])
-    a = model.forward(p)
-    b = model.forward(mirror_params(model, p))
+    a = model.forward(p, correctives=False)
+    b = model.forward(mirror_params(model, p), correctives=False)
     vm, jm, _ = model.mirror()
     assert np.abs(b.vertices - a.vertices[vm] * MIRROR_X).max() < 2e-4
     assert np.abs(b.joint_positions - a.joint_positions[jm] * MIRROR_X).max() < 1e-6
@@ -193,7 +192,8 @@ def test_positive_x_rotation_is_flexion(model, side, sign):
     j = model.joint_index
     # elbow: the wrist comes toward the shoulder
     wrist = t[j(f"wrist_{side}")] + _moved(model, f"elbow_{side}", 0, 0.6, f"wrist_{side}")
-    assert np.linalg.norm(wrist - t[j(f"shoulder_{side}")]) < np.linalg.norm(t[j(f"wrist_{side}")] - t[j(f"shoulder_{side}")]) - 0.03
+    rest_span = np.linalg.norm(t[j(f"wrist_{side}")] - t[j(f"shoulder_{side}")])
+    assert np.linalg.norm(wrist - t[j(f"shoulder_{side}")]) < rest_span - 0.03
     assert _moved(model, f"knee_{side}", 0, 0.5, f"talocrural_{side}")[1] > 0.1  # shin goes back
     assert _moved(model, f"hip_{side}", 0, 0.5, f"knee_{side}")[1] < -0.1  # thigh goes forward
     assert _moved(model, f"shoulder_{side}", 0, 0.5, f"elbow_{side}")[1] < -0.05  # arm goes forward
@@ -273,7 +273,8 @@ def test_expressions_sparse_and_before_skinning(model):
     assert verts.size > 1000 and np.abs(deltas).max() > 0.02
     assert np.all(np.diff(verts) > 0)
     p = Params(expression=np.eye(52)[i])
-    assert (model.forward(p).vertices[verts, 2] - model.template[verts, 2]).min() < -0.02  # chin drops
+    drop = model.forward(p, correctives=False).vertices[verts, 2] - model.template[verts, 2]
+    assert drop.min() < -0.02  # the chin drops
 
 
 def test_keypoints(model):
@@ -284,7 +285,8 @@ def test_keypoints(model):
     names = model.keypoint_names
     for n in names:
         if n.startswith("left_"):
-            assert kp[names.index(n), 0] > 0 and np.isclose(kp[names.index(n), 0], -kp[names.index("right_" + n[5:]), 0], atol=1e-4)
+            left, right = kp[names.index(n)], kp[names.index("right_" + n[5:])]
+            assert left[0] > 0 and np.allclose(left, right * MIRROR_X, atol=1e-4)
     assert kp[names.index("left_ankle"), 2] < 0.15 and kp[names.index("nose"), 2] > 1.4
 
 

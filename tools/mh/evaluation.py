@@ -102,7 +102,7 @@ def reconstruct(model: Model, X: np.ndarray, P: np.ndarray, ks: list[int], ridge
         B = basis[:K].reshape(K, -1)
         Bw = B * np.repeat(a[0] ** 2, 3)[None]
         c = np.linalg.solve(Bw @ B.T, Bw @ R.reshape(-1))
-        o = model.forward(Params(shape=c, skeletal_attributes=ell[n]))
+        o = model.forward(Params(shape=c, skeletal_attributes=ell[n]), correctives=False)
         closed = a[0][:, None] * (model.template + (c @ B).reshape(-1, 3)) + b[0]
         worst = max(worst, float(np.abs(o.vertices - closed).max()),
                     float(np.abs(o.joint_positions - pts76[n, :J]).max()))

@@ -129,7 +129,8 @@ END_SITES: list[EndSiteDef] = [
     EndSiteDef("jaw_end", "jaw", ("cube", "joint-jaw"), "chin"),
 ]
 for _s in SIDES:
-    END_SITES.append(EndSiteDef(f"eye_end_{_s}", f"eye_{_s}", ("cube", f"joint-{_s}-eye-target"), "in front of the eye"))
+    END_SITES.append(EndSiteDef(f"eye_end_{_s}", f"eye_{_s}", ("cube", f"joint-{_s}-eye-target"),
+                                "in front of the eye"))
     END_SITES.append(EndSiteDef(f"thumb_end_{_s}", f"thumb_03_{_s}", ("cube", f"joint-{_s}-finger-1-4"), "thumb tip"))
     for _f in FINGERS:
         END_SITES.append(EndSiteDef(f"{_f}_end_{_s}", f"{_f}_03_{_s}", ("cube", f"joint-{_s}-finger-{FINGER_MH[_f]}-4"),
