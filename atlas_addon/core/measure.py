@@ -142,7 +142,8 @@ class Measurer:
         pts = self._points(Params())
         top, bottom = pts[self._top, 2].max(), pts[self._bottom, 2].min()
         zmax, zmin = float(out.vertices[:, 2].max()), float(out.vertices[:, 2].min())
-        return max(zmax - top, 0.0), max(bottom - zmin, 0.0), max(top - bottom, 1e-6)
+        # signed: a landmark may sit slightly outside the surface (e.g. a head-top end site)
+        return zmax - top, bottom - zmin, max(top - bottom, 1e-6)
 
     def measure(self, params: Params | None = None) -> Measurements:
         params = params or Params()

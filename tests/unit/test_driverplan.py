@@ -208,3 +208,28 @@ def test_format_linear_and_evaluate():
     assert dp.format_linear(0.0, []) == "0"
     names = dp.variable_names(60)
     assert len(set(names)) == 60 and names[:3] == ["a", "b", "c"] and names[26] == "a0"
+
+
+# ---------------------------------------------------------------------- on every model (default body too)
+@pytest.fixture(scope="module", params=["test_model", "default_body"])
+def any_model(request):
+    if request.param == "default_body":
+        from atlas_addon.core.model import default_model_path, load_model
+
+        if not default_model_path().is_file():
+            pytest.skip("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz not built")
+        return load_model()
+    return make_test_model()
+
+
+def test_plan_on_every_model(any_model):
+    m = any_model
+    plan = dp.plan_drivers(m)
+    assert all(dp.is_simple_subset(d.expression) for d in plan.drivers)
+    assert len(plan.of_kind("shape")) == m.num_shape and len(plan.of_kind("expression")) == m.num_expression
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        p = _random_params(m, rng).resolved(m)
+        loc, scl = _channels(m, plan, p, use_expressions=True)
+        mats = _blender_fk(m, loc, scl, p.pose, p.global_rotation, p.global_translation)
+        np.testing.assert_allclose(mats, m.forward(p, correctives=False).joint_matrices, atol=1e-6)

@@ -80,3 +80,20 @@ def test_cache(model):
     d = a.cm()
     assert set(d) == {"height", "arm_span", "leg_length", "shoulder_width"}
     assert d["height"] == pytest.approx(100 * a.height)
+
+
+def test_default_body_presets_are_plausible():
+    from atlas_addon.core.model import default_model_path, load_model
+
+    if not default_model_path().is_file():
+        pytest.skip("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz not built")
+    m = load_model()
+    mean = measure(m, Params())
+    assert 1.55 < mean.height < 1.85 and 0.25 < mean.shoulder_width < 0.45
+    assert 0.9 < mean.arm_span / mean.height < 1.1 and 0.4 < mean.leg_length / mean.height < 0.6
+    # the mean body's height equals its mesh height (calibration), presets span a realistic range
+    assert mean.height == pytest.approx(_mesh_height(m, Params()), abs=1e-4)
+    heights = {n: measure(m, p).height for n, p in m.presets.items()}
+    assert 1.4 < min(heights.values()) < max(heights.values()) < 2.1
+    for n, p in m.presets.items():  # skeleton-based height tracks the mesh within 1.5 cm
+        assert heights[n] == pytest.approx(_mesh_height(m, p), abs=0.015), n

@@ -220,3 +220,34 @@ def test_demo_pose_and_unknown_kind(model):
     assert np.abs(pose).max() > 0.1
     with pytest.raises(ValueError):
         rp.pose_preset(model, None, "SIT")
+
+
+@pytest.fixture(scope="module", params=["test_model", "default_body"])
+def any_model(request):
+    if request.param == "default_body":
+        from atlas_addon.core.model import default_model_path, load_model
+
+        if not default_model_path().is_file():
+            pytest.skip("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz not built")
+        return load_model()
+    return make_test_model()
+
+
+def test_plan_and_poses_on_every_model(any_model):
+    m = any_model
+    plan = rp.plan_rig(m)
+    assert [b.name for b in plan.bones] == m.joint_names
+    for b in plan.bones:
+        np.testing.assert_allclose(b.matrix, m.joint_rest_matrices[b.index], atol=1e-12)
+        assert rp.MIN_BONE_LENGTH <= b.length < 1.5
+    counts = {c: sum(b.collection == c for b in plan.bones) for c in rp.BONE_COLLECTIONS}
+    assert counts["torso"] and counts["arms"] and counts["legs"]
+    chains = rp.arm_chains(m)
+    assert [c.side for c in chains] == ["L", "R"]
+    pose = rp.pose_preset(m, None, "T_POSE")
+    st = m.skeleton(Params(pose=pose))
+    for c in chains:
+        d = st.translations[c.hand] - st.translations[c.lower]
+        assert abs(d[2]) < 1e-9 and abs(d[1]) < 1e-9
+    names = [k.name for k in plan.mesh.shape_keys]
+    assert len(names) == len(set(names)) == 2 + m.num_shape + m.num_expression
