@@ -60,7 +60,7 @@ def test_vertex_groups_are_the_skin_weights(model_path, model):
     _, body = _build(model_path)
     assert [g.name for g in body.vertex_groups] == model.joint_names
     w = mesh_io.read_vertex_weights(body)
-    np.testing.assert_allclose(w, model._dense_skin, atol=1e-7)
+    np.testing.assert_allclose(w, model.dense_skin_weights, atol=1e-7)
 
 
 def test_shape_keys(model_path, model):

@@ -143,7 +143,7 @@ def test_blender_pose_formula_reproduces_forward(model, plan, seed):
     # and LBS with bind = rest reproduces the surface (Blender's Armature modifier)
     skin = mats @ model.inverse_bind
     x = model.rest_surface(p, correctives=False)[0].astype(np.float64)
-    w = model._dense_skin.astype(np.float64)
+    w = model.dense_skin_weights.astype(np.float64)
     verts = np.einsum("vj,jab,vb->va", w, skin[:, :3, :3], x) + w @ skin[:, :3, 3]
     np.testing.assert_allclose(verts, out.vertices, atol=1e-5)
 

@@ -160,7 +160,7 @@ def test_bulk_data(model, plan):
     for j, (v, w) in enumerate(rp.vertex_group_weights(model)):
         assert np.all(w > 0)
         dense[v, j] = w
-    np.testing.assert_array_equal(dense, model._dense_skin)
+    np.testing.assert_array_equal(dense, model.dense_skin_weights)
 
 
 def test_fingerprint_stable_and_sensitive(model):
