@@ -9,7 +9,7 @@
     p.shape[0] = 1.5
     p.pose = api.pose_preset(rig, "T_POSE")
     api.set_params(rig, p)
-    verts = api.evaluated_vertices(rig)      # (V, 3) world space, == Model.forward(p, correctives=False)
+    verts = api.evaluated_vertices(rig)      # (V, 3) world space, == Model.forward(p) (live correctives on)
 
 Every function takes the character's armature object (the mesh works too: its rig is used).
 """
@@ -32,6 +32,7 @@ __all__ = [
     "create_human", "set_params", "get_params", "evaluated_vertices", "evaluated_joint_matrices",
     "sample", "randomize", "apply_preset", "presets", "pose_preset", "measurements", "model_of", "body_of",
     "find_characters", "rebuild_drivers", "reset_params", "AtlasError",
+    "set_correctives_enabled", "correctives_enabled", "corrective_offsets", "bake_correctives", "clear_baked_correctives",
 ]
 
 
@@ -227,3 +228,40 @@ def measurements(armature) -> Measurements:
 
 def rebuild_drivers(armature) -> int:
     return builder.rebuild_drivers(_rig(armature))
+
+
+# ------------------------------------------------------------------ pose correctives
+def set_correctives_enabled(armature, on: bool) -> None:
+    """Switch the live pose correctives of a character on or off (off = corrective key zeroed)."""
+    rig = _rig(armature)
+    rig.atlas.correctives = bool(on)
+    from .drivers import evaluator
+
+    evaluator.evaluate_now(rig)
+
+
+def correctives_enabled(armature) -> bool:
+    rig = _rig(armature)
+    return bool(rig.atlas.has_correctives and rig.atlas.correctives and not rig.atlas.correctives_baked)
+
+
+def corrective_offsets(armature, depsgraph=None):
+    """(V, 3) rest-space corrective offsets currently applied to the character (zeros when off),
+    or None if its model has no correctives. Forces an up-to-date evaluation."""
+    from .drivers import evaluator
+
+    return evaluator.evaluate_now(_rig(armature), depsgraph)
+
+
+def bake_correctives(armature, frame_start: int, frame_end: int, step: int = 1, verbose: bool = False):
+    """Bake the live correctives of a frame range into keyframed shape keys (see docs/correctives.md)."""
+    from .drivers import bake
+
+    return bake.bake(_rig(armature), frame_start, frame_end, step, verbose=verbose)
+
+
+def clear_baked_correctives(armature) -> int:
+    from .drivers import bake
+
+    return bake.clear_baked(_rig(armature))
+

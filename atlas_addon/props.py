@@ -84,6 +84,9 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
                               description="Apply the model's pose-corrective shapes")
     has_correctives: BoolProperty(name="Has Correctives", default=False,
                                   description="The model ships pose correctives")
+    correctives_baked: BoolProperty(name="Correctives Baked", default=False,
+                                    description="Pose correctives are baked into keyframed shape keys; the live "
+                                                "evaluator is paused for this character until the bake is cleared")
     body: PointerProperty(type=bpy.types.Object, name="Body", description="The character's body mesh")
     preset: StringProperty(name="Preset", description="Last preset applied")
     seed: IntProperty(name="Seed", default=0, description="Seed of the last random identity")

@@ -8,6 +8,7 @@ reverse. Register → unregister → register in one process leaves nothing behi
 import bpy
 
 from . import operators, preferences, props, ui
+from .drivers import evaluator
 from .log import get_logger
 
 log = get_logger(__name__)
@@ -41,6 +42,8 @@ def _on_load_post(*_args):
 
 HANDLERS = (
     (bpy.app.handlers.load_post, _on_load_post),
+    # live pose correctives (atlas_addon/drivers/evaluator.py)
+    *((getattr(bpy.app.handlers, name), fn) for name, fn in evaluator.HANDLERS),
 )
 
 _registered = False
@@ -76,4 +79,5 @@ def unregister() -> None:
     from .rig import character
 
     character.clear_caches()
+    evaluator.clear()
     _registered = False

@@ -180,16 +180,20 @@ class CorrectiveState:
         self.__init__(self.net)
 
     def update(self, pose: np.ndarray | None = None, rotations: np.ndarray | None = None,
-               epsilon: float = 0.0) -> bool:
+               epsilon: float = 0.0, tolerance: float = 0.0) -> bool:
         """Bring the offsets up to date with ``pose`` (J, 3) Euler XYZ, or with ``rotations``
         (J, 3, 3) local pose rotation matrices. Feature entries with ``|f| <= epsilon`` are snapped
-        to zero (hosts with float32 matrices pass ~1e-6 so a rest pose gives exactly zero).
-        Returns True when ``delta`` changed."""
+        to zero (hosts with float32 matrices pass ~1e-6 so a rest pose gives exactly zero). An input
+        joint counts as changed only if one of its features moved by more than ``tolerance``
+        (0 = any change). Returns True when ``delta`` changed."""
         net = self.net
         feats = net.features(pose) if rotations is None else net.features_from_rotations(rotations)
         if epsilon > 0.0:
             feats[np.abs(feats) <= epsilon] = 0.0
-        changed_inputs = np.nonzero(np.any(feats != self.features, axis=1))[0]
+        if tolerance > 0.0:
+            changed_inputs = np.nonzero(np.any(np.abs(feats - self.features) > tolerance, axis=1))[0]
+        else:
+            changed_inputs = np.nonzero(np.any(feats != self.features, axis=1))[0]
         self.last_groups_recomputed = 0
         self.last_changed = False
         if changed_inputs.size == 0:

@@ -39,13 +39,13 @@ class LiveCorrectives:
         self.num_host = len(names)
         self._rest_rel_inv = _inv_sim(relative_rest(model.joint_rest_matrices, model.joint_parents))
         self.state: CorrectiveState = model.correctives.new_state()
-        self._last_input: np.ndarray | None = None
+        self._last_input: dict[bool, np.ndarray] = {}
         self.updates = 0
         self.skipped = 0
 
     def reset(self) -> None:
         self.state.reset()
-        self._last_input = None
+        self._last_input.clear()
 
     @property
     def delta(self) -> np.ndarray:
@@ -56,16 +56,29 @@ class LiveCorrectives:
         mats = np.asarray(flat, dtype=np.float64).reshape(self.num_host, 4, 4).transpose(0, 2, 1)
         return local_rotations(mats[self.order], None, self.model.joint_parents, self._rest_rel_inv)
 
-    def update_from_host(self, flat: np.ndarray) -> np.ndarray | None:
-        """Feed ``foreach_get("matrix")`` output. Returns offsets (V, 3) if they changed, else None."""
-        flat = np.asarray(flat)
-        if self._last_input is not None and np.array_equal(flat, self._last_input):
-            self.skipped += 1
-            return None
-        self._last_input = flat.copy()
-        changed = self.state.update(rotations=self.rotations_from_host(flat), epsilon=self.epsilon)
+    def rotations_from_host_basis(self, flat: np.ndarray) -> np.ndarray:
+        """Local rotations from per-bone *local* matrices (``foreach_get("matrix_basis")``)."""
+        mats = np.asarray(flat, dtype=np.float64).reshape(self.num_host, 4, 4).transpose(0, 2, 1)[self.order, :3, :3]
+        return mats / np.cbrt(np.linalg.det(mats))[:, None, None]
+
+    def update_rotations(self, rotations: np.ndarray, tolerance: float = 0.0) -> np.ndarray | None:
+        """Feed model-order local rotations (J, 3, 3). Returns offsets if they changed, else None."""
+        changed = self.state.update(rotations=rotations, epsilon=self.epsilon, tolerance=tolerance)
         self.updates += 1
         return self.state.delta if changed else None
+
+    def update_from_host(self, flat: np.ndarray, tolerance: float = 0.0, basis: bool = False) -> np.ndarray | None:
+        """Feed ``foreach_get("matrix")`` output (armature-space pose matrices; constraints count)
+        or, with ``basis=True``, ``foreach_get("matrix_basis")`` output (local channels). Returns
+        offsets (V, 3) if they changed, else None. ``tolerance`` ignores feature changes below it."""
+        flat = np.asarray(flat)
+        last = self._last_input.get(basis)
+        if last is not None and np.array_equal(flat, last):
+            self.skipped += 1
+            return None
+        self._last_input[basis] = flat.copy()
+        rot = self.rotations_from_host_basis(flat) if basis else self.rotations_from_host(flat)
+        return self.update_rotations(rot, tolerance)
 
     def update_from_pose(self, pose: np.ndarray) -> np.ndarray | None:
         """Same from a model-order Euler pose (J, 3) (e.g. baking from parameters)."""

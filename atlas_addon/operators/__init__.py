@@ -1,5 +1,7 @@
 """Operators (``atlas.*``)."""
 
-from .character_ops import OPERATOR_CLASSES
+from . import character_ops, corrective_ops
+
+OPERATOR_CLASSES = (*character_ops.OPERATOR_CLASSES, *corrective_ops.OPERATOR_CLASSES)
 
 __all__ = ["OPERATOR_CLASSES"]

@@ -253,7 +253,15 @@ class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
         row.operator("atlas.clear_pose", text="Zero Pose", icon="LOOP_BACK")
         a = rig.atlas
         if a.has_correctives:
-            layout.prop(a, "correctives")
+            box = layout.box()
+            row = box.row()
+            row.enabled = not a.correctives_baked
+            row.prop(a, "correctives", text="Live Pose Correctives")
+            row = box.row(align=True)
+            row.operator("atlas.bake_correctives", text="Bake Range", icon="REC")
+            if a.correctives_baked:
+                row.operator("atlas.clear_baked_correctives", text="Clear Bake", icon="X")
+                box.label(text="Baked: live evaluation paused", icon="INFO")
         else:
             sub = layout.row()
             sub.enabled = False

@@ -44,7 +44,7 @@ def test_pose_in_other_rotation_modes_is_read_back(test_model_path):
     rig.update_tag()
     p = api.get_params(rig)
     np.testing.assert_allclose(p.pose[7], [0.3, -0.2, 0.5], atol=1e-6)
-    out = model.forward(p, correctives=False)
+    out = model.forward(p, correctives=True)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
 
 

@@ -17,7 +17,7 @@ def test_two_characters_are_independent(model_path, model, rng):
     api.set_params(a, pa)
     api.set_params(b, pb)
     for rig in (a, b):
-        out = model.forward(api.get_params(rig), correctives=False)
+        out = model.forward(api.get_params(rig), correctives=True)
         np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
     vb = api.evaluated_vertices(b)
     a.atlas.shape[0].value = 3.0
@@ -46,7 +46,7 @@ def test_duplicate_keeps_working(model_path, model, rng):
     v_orig = api.evaluated_vertices(rig)
     q = random_params(model, rng)
     api.set_params(copy, q)
-    out = model.forward(api.get_params(copy), correctives=False)
+    out = model.forward(api.get_params(copy), correctives=True)
     np.testing.assert_allclose(api.evaluated_vertices(copy), out.vertices, atol=1e-5)
     np.testing.assert_allclose(api.evaluated_joint_matrices(copy), out.joint_matrices, atol=1e-5)
     np.testing.assert_array_equal(api.evaluated_vertices(rig), v_orig)  # the original is untouched

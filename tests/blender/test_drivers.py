@@ -74,7 +74,7 @@ def test_skeleton_parameters_keep_pose_rotations(model_path, model, rng):
     m1 = api.evaluated_joint_matrices(rig)
     rot1 = np.array([tuple(pb.rotation_euler) for pb in rig.pose.bones])
     np.testing.assert_array_equal(rot0, rot1)
-    out = model.forward(api.get_params(rig), correctives=False)
+    out = model.forward(api.get_params(rig), correctives=True)
     np.testing.assert_allclose(m1, out.joint_matrices, atol=1e-5)
 
 
@@ -84,7 +84,7 @@ def test_property_edits_update_the_mesh(model_path, model):
     v0 = api.evaluated_vertices(rig)
     rig.atlas.shape[0].value = 2.0
     v1 = api.evaluated_vertices(rig)
-    want = model.forward(api.get_params(rig), correctives=False).vertices
+    want = model.forward(api.get_params(rig), correctives=True).vertices
     np.testing.assert_allclose(v1, want, atol=1e-5)
     assert np.abs(v1 - v0).max() > 1e-4
     kb = character.body_of(rig).data.shape_keys.key_blocks[rp.plan_mesh(model).key("shape", 0).name]
@@ -103,7 +103,7 @@ def test_many_latents_partial_sums(tmp_path):
     p = Params(skeleton=rng.normal(0, 1, 60), skeletal_attributes=rng.normal(0, 0.1, model.num_attributes),
                pose=rng.normal(0, 0.3, (model.num_joints, 3)))
     api.set_params(rig, p)
-    out = model.forward(api.get_params(rig), correctives=False)
+    out = model.forward(api.get_params(rig), correctives=True)
     np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
 
@@ -130,7 +130,7 @@ def test_model_update_is_detected_and_repaired(tmp_path):
     assert bpy.ops.atlas.rebuild_drivers() == {"FINISHED"}
     assert not character.fingerprint_mismatch(rig, model)
     api.set_params(rig, Params(skeleton=[1.0, 0.5]))
-    out = model.forward(api.get_params(rig), correctives=False)
+    out = model.forward(api.get_params(rig), correctives=True)
     np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
     # bones that no longer match cannot be repaired by drivers
     arrays["joint_offsets"] = np.asarray(arrays["joint_offsets"]) * 1.1

@@ -74,7 +74,7 @@ def test_blend_reopens_with_working_drivers(headless_run, test_model_path):
     p = api.get_params(rig)
     assert p.allclose(Params.from_dict(summary["params"]), atol=1e-6)
     model = api.model_of(rig)
-    np.testing.assert_allclose(api.evaluated_vertices(rig), model.forward(p, correctives=False).vertices, atol=1e-5)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), model.forward(p, correctives=True).vertices, atol=1e-5)
 
 
 def test_errors_exit_nonzero(tmp_path, test_model_path):

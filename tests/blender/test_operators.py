@@ -128,7 +128,7 @@ def test_reset_groups(test_model_path, rng):
     assert api.get_params(rig).global_translation.any()
     assert bpy.ops.atlas.reset_params(group="ALL") == {"FINISHED"}
     assert not api.get_params(rig).global_translation.any()
-    out = model.forward(api.get_params(rig), correctives=False)
+    out = model.forward(api.get_params(rig), correctives=True)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
 
 

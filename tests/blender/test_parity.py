@@ -1,4 +1,4 @@
-"""The Blender rig reproduces Model.forward (correctives off; the corrective key is all zero)."""
+"""The Blender rig reproduces Model.forward, pose correctives included (evaluated live by the handlers)."""
 
 import numpy as np
 
@@ -14,7 +14,7 @@ def test_rest_matches(model_path, model):
     import bpy
 
     rig = api.create_human(bpy.context, model=model_path)
-    out = model.forward(Params(), correctives=False)
+    out = model.forward(Params(), correctives=True)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=TOL)
     np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=TOL)
 
@@ -34,7 +34,7 @@ def test_random_parameter_sets(model_path, model, rng):
         api.set_params(rig, p)
         stored = api.get_params(rig)  # float32 as Blender stores it
         assert stored.allclose(p, atol=1e-6)
-        out = model.forward(stored, correctives=False)
+        out = model.forward(stored, correctives=True)
         dv = np.abs(api.evaluated_vertices(rig) - out.vertices).max()
         dm = np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max()
         worst_v, worst_m = max(worst_v, dv), max(worst_m, dm)
@@ -50,7 +50,7 @@ def test_extreme_but_valid_values(model_path, model):
     p = Params(shape=np.full(model.num_shape, 5.0), expression=np.full(model.num_expression, 1.5),
                skeleton=np.full(model.num_skeleton, -3.0), skeletal_attributes=np.full(model.num_attributes, 0.3))
     api.set_params(rig, p)
-    out = model.forward(api.get_params(rig), correctives=False)
+    out = model.forward(api.get_params(rig), correctives=True)
     assert np.abs(api.evaluated_vertices(rig) - out.vertices).max() <= TOL
     assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= TOL
 
@@ -87,5 +87,5 @@ def test_small_driver_values_are_exact(model_path, model):
         assert abs(got - want[d.key]) <= 1e-9 + 1e-6 * abs(want[d.key]), (d.data_path, d.index, got, want[d.key])
         checked += 1
     assert checked > 0
-    out = model.forward(q, correctives=False)
+    out = model.forward(q, correctives=True)
     assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= TOL

@@ -18,7 +18,9 @@ def _state():
         "scene_prop": hasattr(bpy.types.Scene, "atlas"),
         "ops": sorted(n for n in dir(bpy.ops.atlas) if not n.startswith("_")),
         "handlers": [fn.__name__ for lst, fn in registration.HANDLERS if fn in lst],
-        "load_post": len(bpy.app.handlers.load_post),
+        "handler_counts": {name: len(getattr(bpy.app.handlers, name)) for name in
+                           ("load_pre", "load_post", "undo_post", "redo_post", "depsgraph_update_pre",
+                            "depsgraph_update_post", "frame_change_pre", "frame_change_post")},
     }
 
 
@@ -32,7 +34,9 @@ def test_register_unregister_register_leaves_no_leftovers():
         gone = _state()
         assert not gone["object_prop"] and not gone["scene_prop"]
         assert not any(getattr(c, "is_registered", False) for c in registration.CLASSES)
-        assert gone["handlers"] == [] and gone["load_post"] == registered["load_post"] - len(registration.HANDLERS)
+        assert gone["handlers"] == []
+        removed = sum(registered["handler_counts"].values()) - sum(gone["handler_counts"].values())
+        assert removed == len(registration.HANDLERS)
         assert not hasattr(bpy.types, "ATLAS_PT_main")
         atlas_addon.unregister()  # a second unregister is a no-op
     finally:
@@ -50,7 +54,7 @@ def test_works_after_factory_settings(test_model_path):
     model = api.model_of(rig)
     api.set_params(rig, Params(skeleton=[1.0], shape=[1.0]))
     np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=False).vertices, atol=1e-5)
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=1e-5)
 
 
 def test_save_and_reopen(model_path, model, rng, tmp_path):
@@ -67,12 +71,12 @@ def test_save_and_reopen(model_path, model, rng, tmp_path):
     assert rig.atlas.role == "RIG" and rig.atlas.body is not None
     again = api.get_params(rig)
     assert again.allclose(stored, atol=0.0)
-    out = model.forward(again, correctives=False)
+    out = model.forward(again, correctives=True)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
     # drivers still evaluate after the reload: change a parameter through the UI path
     rig.atlas.skeleton[0].value = -1.5
     rig.atlas.shape[0].value = 2.5
-    out = model.forward(api.get_params(rig), correctives=False)
+    out = model.forward(api.get_params(rig), correctives=True)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
     np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
     assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in rig.animation_data.drivers)

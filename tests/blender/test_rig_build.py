@@ -93,6 +93,16 @@ def test_parameter_collections(model_path, model):
 
 
 def test_corrective_hook_writes_offsets(model_path, model):
+    from atlas_addon.drivers import evaluator
+
+    evaluator.unregister_handlers()  # the live evaluator would rewrite the key from the rest pose
+    try:
+        _check_corrective_hook(model_path, model)
+    finally:
+        evaluator.register_handlers()
+
+
+def _check_corrective_hook(model_path, model):
     rig, body = _build(model_path)
     rig.atlas.has_correctives = True  # the hook must work even before a model has correctives
     rig.atlas.correctives = True
@@ -136,6 +146,6 @@ def test_bones_pointing_near_minus_y_keep_their_rest_frame(tmp_path):
     rng = np.random.default_rng(7)
     for _ in range(5):
         api.set_params(rig, random_params(model, rng))
-        out = model.forward(api.get_params(rig), correctives=False)
+        out = model.forward(api.get_params(rig), correctives=True)
         assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= 1e-5
         assert np.abs(api.evaluated_vertices(rig) - out.vertices).max() <= 1e-5

@@ -1,0 +1,184 @@
+"""Bake live pose correctives of a frame range into keyframed shape keys (for exports).
+
+Each distinct corrective becomes one shape key ``ATLAS_corrective_bake_<frame>`` (absolute
+coordinates = Basis + offsets) whose value is keyframed 1 on the frames it belongs to and 0 on the
+neighbouring frames (linear interpolation, so sub-frames blend the two adjacent correctives).
+Frames whose corrective equals the previous frame's reuse its key; rest frames need no key.
+FBX, glTF and USD exporters carry keyframed shape-key values. While baked, the live evaluator
+leaves the character alone (its live key is zeroed); clearing the bake switches live evaluation back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import bpy
+import numpy as np
+
+from ..bridge import corrective_io as cio
+from ..core import rigplan as rp
+from ..core.errors import AtlasError
+from ..log import get_logger
+from . import evaluator
+
+log = get_logger(__name__)
+
+BAKE_PREFIX = "ATLAS_corrective_bake_"
+_SAME = 1e-7  # m: consecutive frames closer than this share a baked key
+
+
+@dataclass
+class BakeResult:
+    frames: int = 0
+    keys: int = 0
+    max_offset: float = 0.0
+
+
+def _body_key(rig):
+    from ..rig import character
+
+    body = character.body_of(rig)
+    if body is None or body.data.shape_keys is None:
+        raise AtlasError(f"'{rig.name}' has no body mesh with shape keys")
+    if rp.CORRECTIVE_KEY not in body.data.shape_keys.key_blocks:
+        raise AtlasError(f"'{rig.name}' has no corrective shape key")
+    if not rig.atlas.has_correctives:
+        raise AtlasError(f"the model of '{rig.name}' has no pose correctives")
+    return body, body.data.shape_keys
+
+
+def baked_keys(rig) -> list:
+    from ..rig import character
+
+    body = character.body_of(rig)
+    if body is None or body.data.shape_keys is None:
+        return []
+    return [kb for kb in body.data.shape_keys.key_blocks if kb.name.startswith(BAKE_PREFIX)]
+
+
+def clear_baked(rig) -> int:
+    """Remove baked corrective keys (and their keyframes); live evaluation resumes."""
+    from ..rig import character
+
+    body = character.body_of(rig)
+    removed = 0
+    if body is not None and body.data.shape_keys is not None:
+        key = body.data.shape_keys
+        ad = key.animation_data
+        if ad is not None and ad.action is not None:
+            bag = _channelbag(ad)
+            owner = bag.fcurves if bag is not None else getattr(ad.action, "fcurves", None)
+            for fc in list(evaluator._fcurves(ad)):
+                if fc.data_path.startswith(f'key_blocks["{BAKE_PREFIX}') and owner is not None:
+                    owner.remove(fc)
+        for kb in baked_keys(rig):
+            body.shape_key_remove(kb)
+            removed += 1
+        key.update_tag()
+    rig.atlas.correctives_baked = False
+    evaluator.mark_dirty()
+    return removed
+
+
+def _channelbag(ad):
+    try:
+        from bpy_extras import anim_utils
+
+        getter = getattr(anim_utils, "animdata_get_channelbag_for_assigned_slot", None)
+        return getter(ad) if getter is not None else None
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[tuple[float, BakeResult]]:
+    """Bake step by step; yields (fraction done, result so far). Restores the current frame.
+
+    Closing the generator early (Esc in the modal operator) removes the partial bake.
+    """
+    if frame_end < frame_start:
+        raise AtlasError(f"empty frame range {frame_start}..{frame_end}")
+    scene = bpy.context.scene
+    body, key = _body_key(rig)
+    clear_baked(rig)
+    was_on = rig.atlas.correctives
+    rig.atlas.correctives = True
+    frames = list(range(int(frame_start), int(frame_end) + 1, max(1, int(step))))
+    keep_frame = (scene.frame_current, scene.frame_subframe)
+    result = BakeResult()
+    basis = cio.read_key_coordinates(key.key_blocks[rp.BASIS_KEY])
+    prev_delta: np.ndarray | None = None
+    prev_kb = None
+    assignments: list[tuple[int, object]] = []  # (frame, key block or None)
+    finished = False
+    try:
+        for i, f in enumerate(frames):
+            scene.frame_set(f)
+            delta = evaluator.evaluate_now(rig, bpy.context.evaluated_depsgraph_get())
+            if delta is None:
+                raise AtlasError(f"'{rig.name}' has no live correctives to bake")
+            if not np.any(delta):
+                kb = None
+            elif prev_delta is not None and prev_kb is not None and np.abs(delta - prev_delta).max() < _SAME:
+                kb = prev_kb
+            else:
+                kb = body.shape_key_add(name=f"{BAKE_PREFIX}{f:05d}", from_mix=False)
+                kb.slider_min, kb.slider_max = 0.0, 1.0
+                kb.value = 0.0
+                cio.key_points(kb).foreach_set("co", basis + delta.reshape(-1).astype(np.float32))
+                result.keys += 1
+                result.max_offset = max(result.max_offset, float(np.linalg.norm(delta, axis=1).max()))
+            prev_delta, prev_kb = delta, kb
+            assignments.append((f, kb))
+            result.frames += 1
+            yield (i + 1) / len(frames), result
+        _keyframe(key, assignments, frames)
+        rig.atlas.correctives_baked = True
+        finished = True
+    finally:
+        rig.atlas.correctives = was_on
+        scene.frame_set(keep_frame[0], subframe=keep_frame[1])
+        if not finished:
+            clear_baked(rig)
+        evaluator.mark_dirty()
+        key.update_tag()
+
+
+def _keyframe(key, assignments, frames) -> None:
+    """Value 1 on a key's own frames, 0 on the frames around them (linear in between)."""
+    step = frames[1] - frames[0] if len(frames) > 1 else 1
+    by_key: dict[str, list[int]] = {}
+    for f, kb in assignments:
+        if kb is not None:
+            by_key.setdefault(kb.name, []).append(f)
+    for name, own in by_key.items():
+        kb = key.key_blocks[name]
+        own_set = set(own)
+        marks = {}
+        for f in own:
+            marks[f] = 1.0
+            for g in (f - step, f + step):
+                if g not in own_set:
+                    marks.setdefault(g, 0.0)
+        for f in sorted(marks):
+            kb.value = marks[f]
+            kb.keyframe_insert("value", frame=f)
+        kb.value = 0.0
+    ad = key.animation_data
+    if ad is not None:
+        for fc in evaluator._fcurves(ad):
+            if fc.data_path.startswith(f'key_blocks["{BAKE_PREFIX}'):
+                for kp in fc.keyframe_points:
+                    kp.interpolation = "LINEAR"
+
+
+def bake(rig, frame_start: int, frame_end: int, step: int = 1, verbose: bool = False) -> BakeResult:
+    """Run :func:`iter_bake` to the end (headless), printing progress when ``verbose``."""
+    result = BakeResult()
+    last = -1
+    for frac, result in iter_bake(rig, frame_start, frame_end, step):
+        pct = int(frac * 100)
+        if verbose and pct // 10 != last:
+            last = pct // 10
+            print(f"[atlas] baking correctives of '{rig.name}': {pct}% ({result.frames} frames, {result.keys} keys)")
+    return result

@@ -1,0 +1,448 @@
+"""Live sparse non-linear pose correctives, evaluated on every pose change (paper §3.3).
+
+Mechanism (one corrective shape key per character, rewritten from numpy):
+
+* ``depsgraph_update_pre`` / ``frame_change_pre`` **predict** the pose before Blender evaluates:
+  from the rig's own rotation channels (interactive posing) or from its action's f-curves at the
+  new frame (playback, renders). The corrective is written before the evaluation, so the mesh is
+  evaluated once.
+* ``depsgraph_update_post`` / ``frame_change_post`` **verify** against the evaluated pose (pose-bone
+  matrices, so constraints, IK, NLA and drivers count). Only if the evaluated pose differs from the
+  prediction (feature change > 1e-5) is the key rewritten, which makes Blender run its second
+  evaluation pass at once. Correctness never depends on the prediction.
+* Work per character is incremental (:class:`atlas_addon.core.live.LiveCorrectives`): a group of
+  the sparse network is recomputed only when one of its input joints changed; nothing is written
+  when no character's pose changed.
+* Handlers are ``@persistent``, re-entrancy guarded, never raise into Blender (one log line per
+  character and problem) and keep no Blender references: runtime caches are keyed by
+  ``session_uid`` and dropped on load, undo and redo. The persistent state (the on/off switch and
+  the parameters) lives on the armature object (``Object.atlas``).
+* Writes during a render from the UI happen only with *Render › Lock Interface* on (Blender
+  renders frames on another thread); background renders always write.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+from ..bridge import corrective_io as cio
+from ..core import rigplan as rp
+from ..core.live import LiveCorrectives
+from ..core.rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix, axis_angle_to_matrix
+from ..log import get_logger, log_once
+
+log = get_logger(__name__)
+
+#: feature changes below this (≈ 1e-5 rad) do not trigger a rewrite
+VERIFY_TOLERANCE = 1e-5
+_EULER_ORDERS = {"XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"}
+
+
+class _Entry:
+    """Runtime cache of one character (derived data only; rebuilt whenever in doubt)."""
+
+    def __init__(self, rig, body, model):
+        self.names = tuple(pb.name for pb in rig.pose.bones)
+        self.live = LiveCorrectives(model, self.names)
+        self.model = model
+        self.mesh_name = body.data.name
+        self.num_vertices = model.num_vertices
+        self.buf = np.empty(len(self.names) * 16, dtype=np.float32)
+        self.basis = np.empty(model.num_vertices * 3, dtype=np.float32)
+        self.out = np.empty(model.num_vertices * 3, dtype=np.float32)
+        self.dirty = True  # force a write on the next evaluation
+        self.nonzero = True  # the key may hold non-zero offsets
+        self.fcurves: tuple | None = None  # (signature, [(bone, kind, index, fcurve)])
+        self.writes = 0
+        self.predicted = 0
+        self.verified_rewrites = 0
+        self.groups_recomputed = 0  # groups recomputed by the last update that did work
+
+
+class _State:
+    def __init__(self) -> None:
+        self.entries: dict[int, _Entry] = {}
+        self.busy = False
+        self.rigs_cache: tuple[tuple, list[str]] | None = None
+
+    def clear(self) -> None:
+        self.entries.clear()
+        self.rigs_cache = None
+
+
+STATE = _State()
+
+
+def clear() -> None:
+    """Drop every runtime cache (load, undo, unregister)."""
+    STATE.clear()
+
+
+def mark_dirty() -> None:
+    for e in STATE.entries.values():
+        e.dirty = True
+        e.live.reset()
+
+
+# ---------------------------------------------------------------------------------------- lookup
+def _scene_rigs(scene) -> list:
+    key = (scene.name, len(bpy.data.objects), len(bpy.data.armatures))
+    cached = STATE.rigs_cache
+    if cached is None or cached[0] != key:
+        names = [o.name for o in scene.objects if o.type == "ARMATURE" and o.atlas.role == "RIG"]
+        STATE.rigs_cache = (key, names)
+        cached = STATE.rigs_cache
+    objs = scene.objects
+    out = []
+    for n in cached[1]:
+        o = objs.get(n)
+        if o is None or o.type != "ARMATURE" or o.atlas.role != "RIG":
+            STATE.rigs_cache = None  # renamed or removed: rescan next time
+            continue
+        out.append(o)
+    return out
+
+
+def _body(rig):
+    body = rig.atlas.body
+    if body is not None and body.type == "MESH" and body.parent == rig:
+        return body
+    for child in rig.children:
+        if child.type == "MESH" and child.atlas.role == "BODY":
+            return child
+    return None
+
+
+def _entry(rig):
+    """(entry, body, key, corrective key block) of an active character, or None."""
+    a = rig.atlas
+    if not a.has_correctives:
+        return None
+    body = _body(rig)
+    if body is None or body.data.shape_keys is None:
+        return None
+    key = body.data.shape_keys
+    kb = key.key_blocks.get(rp.CORRECTIVE_KEY)
+    basis = key.key_blocks.get(rp.BASIS_KEY)
+    if kb is None or basis is None:
+        return None
+    uid = rig.session_uid
+    e = STATE.entries.get(uid)
+    if (e is None or e.mesh_name != body.data.name or len(rig.pose.bones) != len(e.names)
+            or len(cio.key_points(kb)) != e.num_vertices):
+        from ..rig import character
+
+        model = character.model_for(rig)
+        if model.correctives is None or model.num_vertices != len(cio.key_points(kb)):
+            return None
+        e = _Entry(rig, body, model)
+        if tuple(pb.name for pb in rig.pose.bones) != e.names:
+            return None
+        STATE.entries[uid] = e
+    return e, body, key, kb, basis
+
+
+def _may_write(scene, depsgraph) -> bool:
+    if depsgraph is not None and depsgraph.mode == "RENDER" and not bpy.app.background:
+        if not scene.render.use_lock_interface:
+            log_once(log, "render-lock", "ATLAS correctives are not written while rendering from the UI "
+                     "without Render > Lock Interface (Blender renders on another thread); enable it.",
+                     level=30)
+            return False
+    return True
+
+
+# ---------------------------------------------------------------------------------------- write
+def _write(e: _Entry, key, kb, basis_kb, delta: np.ndarray | None) -> None:
+    cio.read_key_coordinates(basis_kb, e.basis)
+    if delta is None:
+        e.out[:] = e.basis
+    else:
+        np.add(e.basis, delta.reshape(-1), out=e.out, casting="unsafe")
+    cio.write_key_coordinates(key, kb, e.out)
+    e.nonzero = delta is not None and bool(np.any(delta))
+    e.dirty = False
+    e.writes += 1
+
+
+def _apply(rig, e, key, kb, basis_kb, result, force: bool) -> bool:
+    """Write ``e.live.delta`` if ``result`` says it changed (or when forced). True if written."""
+    if e.live.state.last_groups_recomputed:
+        e.groups_recomputed = e.live.state.last_groups_recomputed
+    if not rig.atlas.correctives or rig.atlas.correctives_baked:
+        if e.nonzero or e.dirty:
+            _write(e, key, kb, basis_kb, None)  # switched off: corrective key zeroed
+            return True
+        return False
+    if result is not None or force:
+        _write(e, key, kb, basis_kb, e.live.delta)
+        return True
+    return False
+
+
+# ---------------------------------------------------------------------------------------- predict
+def _tolerance(e: _Entry) -> float:
+    """Feature changes below 1e-5 are noise between the two pose sources (channels vs evaluated
+    matrices, both float32); ignoring them keeps the key from flip-flopping. 0 when dirty."""
+    return 0.0 if e.dirty else VERIFY_TOLERANCE
+
+
+def _rig_is_predictable(rig) -> bool:
+    """True if the rotation channels alone define the pose (no constraints, NLA or rotation drivers)."""
+    for pb in rig.pose.bones:
+        if len(pb.constraints):
+            return False
+    ad = rig.animation_data
+    if ad is None:
+        return True
+    if len(ad.nla_tracks) and not ad.use_tweak_mode and any(not t.mute for t in ad.nla_tracks):
+        return False
+    if ad.action is not None and (ad.action_influence != 1.0 or ad.action_blend_type != "REPLACE"):
+        return False
+    for d in ad.drivers:
+        if ".rotation_" in d.data_path:
+            return False
+    return True
+
+
+def _fcurves(ad):
+    """F-curves of the action assigned to ``ad`` (slotted actions in 4.4+, legacy before)."""
+    if ad.action is None:
+        return ()
+    try:
+        from bpy_extras import anim_utils
+
+        getter = getattr(anim_utils, "animdata_get_channelbag_for_assigned_slot", None)
+        if getter is not None:
+            bag = getter(ad)
+            return bag.fcurves if bag is not None else ()
+    except Exception:  # noqa: BLE001 - unknown API shape: no prediction
+        return ()
+    return getattr(ad.action, "fcurves", ())
+
+
+def _rotation_fcurves(rig, e: _Entry):
+    ad = rig.animation_data
+    if ad is None or ad.action is None:
+        return []
+    fcs = _fcurves(ad)
+    sig = (ad.action.session_uid, len(fcs))
+    if e.fcurves is not None and e.fcurves[0] == sig:
+        return e.fcurves[1]
+    index = {n: i for i, n in enumerate(e.names)}
+    found = []
+    for fc in fcs:
+        path = fc.data_path
+        if not path.startswith('pose.bones["') or ".rotation_" not in path:
+            continue
+        name, _, prop = path[len('pose.bones["'):].partition('"].')
+        bone = index.get(bpy.utils.unescape_identifier(name))
+        if bone is None or fc.mute:
+            continue
+        kind = {"rotation_euler": 0, "rotation_quaternion": 1, "rotation_axis_angle": 2}.get(prop)
+        if kind is not None:
+            found.append((bone, kind, fc.array_index, fc))
+    e.fcurves = (sig, found)
+    return found
+
+
+def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None:
+    """Host-order local rotations from the rotation channels (f-curves at ``frame`` override)."""
+    pbs = rig.pose.bones
+    n = len(pbs)
+    eul = np.empty(n * 3, dtype=np.float32)
+    quat = np.empty(n * 4, dtype=np.float32)
+    aa = np.empty(n * 4, dtype=np.float32)
+    pbs.foreach_get("rotation_euler", eul)
+    pbs.foreach_get("rotation_quaternion", quat)
+    pbs.foreach_get("rotation_axis_angle", aa)
+    eul = eul.reshape(n, 3).astype(np.float64)
+    quat = quat.reshape(n, 4).astype(np.float64)
+    aa = aa.reshape(n, 4).astype(np.float64)
+    if frame is not None:
+        for bone, kind, idx, fc in _rotation_fcurves(rig, e):
+            (eul, quat, aa)[kind][bone, idx] = fc.evaluate(frame)
+    modes = [pb.rotation_mode for pb in pbs]
+    rot = np.empty((n, 3, 3))
+    xyz = np.array([m == "XYZ" for m in modes])
+    rot[xyz] = euler_xyz_to_matrix(eul[xyz])
+    for i, m in enumerate(modes):
+        if m == "XYZ":
+            continue
+        if m == "QUATERNION":
+            w, x, y, z = quat[i]
+            if w * w + x * x + y * y + z * z < 1e-20:
+                rot[i] = np.eye(3)
+            else:
+                rot[i] = quat_xyzw_to_matrix(np.array([x, y, z, w]))
+        elif m == "AXIS_ANGLE":
+            ax = aa[i, 1:]
+            rot[i] = np.eye(3) if np.linalg.norm(ax) < 1e-12 else axis_angle_to_matrix(ax, aa[i, 0])
+        elif m in _EULER_ORDERS:
+            mats = {c: axis_angle_to_matrix(np.eye(3)[k], eul[i, k]) for k, c in enumerate("XYZ")}
+            r = np.eye(3)
+            for c in m:  # Blender euler order string = order of application
+                r = mats[c] @ r
+            rot[i] = r
+        else:
+            return None
+    return rot
+
+
+def _predict(scene, depsgraph, frame_change: bool) -> None:
+    if not _may_write(scene, depsgraph):
+        return
+    frame = scene.frame_current + scene.frame_subframe if frame_change else None
+    for rig in _scene_rigs(scene):
+        try:
+            got = _entry(rig)
+            if got is None:
+                continue
+            e, body, key, kb, basis_kb = got
+            if not rig.atlas.correctives or rig.atlas.correctives_baked:
+                _apply(rig, e, key, kb, basis_kb, None, False)
+                continue
+            if not _rig_is_predictable(rig):
+                continue
+            animated = rig.animation_data is not None and rig.animation_data.action is not None
+            if frame_change and not animated:
+                continue  # a frame change does not move a static rig
+            if animated and not frame_change:
+                # the original channels may still hold the previous frame's values: verify only
+                continue
+            if frame_change:
+                rot = _channel_rotations(rig, e, frame)
+                if rot is None:
+                    continue
+                result = e.live.update_rotations(rot[e.live.order], tolerance=_tolerance(e))
+            else:
+                cio.read_bone_matrices(rig, "matrix_basis", e.buf)
+                result = e.live.update_from_host(e.buf, tolerance=_tolerance(e), basis=True)
+            if _apply(rig, e, key, kb, basis_kb, result, e.dirty):
+                e.predicted += 1
+        except Exception as exc:  # noqa: BLE001 - never raise into Blender
+            log_once(log, f"predict:{rig.name}:{type(exc).__name__}",
+                     f"ATLAS correctives: prediction failed for '{rig.name}': {exc}", exc_info=True)
+
+
+def _verify(scene, depsgraph) -> None:
+    if not _may_write(scene, depsgraph):
+        return
+    for rig in _scene_rigs(scene):
+        try:
+            got = _entry(rig)
+            if got is None:
+                continue
+            e, body, key, kb, basis_kb = got
+            if not rig.atlas.correctives or rig.atlas.correctives_baked:
+                _apply(rig, e, key, kb, basis_kb, None, False)
+                continue
+            src = rig.evaluated_get(depsgraph) if depsgraph is not None else rig
+            cio.read_bone_matrices(src, "matrix", e.buf)
+            result = e.live.update_from_host(e.buf, tolerance=_tolerance(e))
+            if _apply(rig, e, key, kb, basis_kb, result, e.dirty):
+                e.verified_rewrites += 1
+        except Exception as exc:  # noqa: BLE001 - never raise into Blender
+            log_once(log, f"verify:{rig.name}:{type(exc).__name__}",
+                     f"ATLAS correctives: evaluation failed for '{rig.name}': {exc}", exc_info=True)
+
+
+# ---------------------------------------------------------------------------------------- handlers
+def _guarded(fn, *args) -> None:
+    if STATE.busy:
+        return
+    STATE.busy = True
+    try:
+        fn(*args)
+    except Exception:  # noqa: BLE001
+        log_once(log, "handler", "ATLAS correctives handler failed", exc_info=True)
+    finally:
+        STATE.busy = False
+
+
+@persistent
+def on_depsgraph_update_pre(scene, depsgraph=None):
+    _guarded(_predict, scene, depsgraph, False)
+
+
+@persistent
+def on_depsgraph_update_post(scene, depsgraph=None):
+    _guarded(_verify, scene, depsgraph)
+
+
+@persistent
+def on_frame_change_pre(scene, depsgraph=None):
+    _guarded(_predict, scene, depsgraph, True)
+
+
+@persistent
+def on_frame_change_post(scene, depsgraph=None):
+    _guarded(_verify, scene, depsgraph)
+
+
+@persistent
+def on_reset(*_args):
+    """load_pre / load_post / undo_post / redo_post: caches may point at replaced data."""
+    try:
+        clear()
+    except Exception:  # noqa: BLE001
+        log_once(log, "reset", "ATLAS correctives cache reset failed", exc_info=True)
+
+
+HANDLERS = (
+    ("depsgraph_update_pre", on_depsgraph_update_pre),
+    ("depsgraph_update_post", on_depsgraph_update_post),
+    ("frame_change_pre", on_frame_change_pre),
+    ("frame_change_post", on_frame_change_post),
+    ("load_pre", on_reset),
+    ("load_post", on_reset),
+    ("undo_post", on_reset),
+    ("redo_post", on_reset),
+)
+
+
+def register_handlers() -> None:
+    for name, fn in HANDLERS:
+        lst = getattr(bpy.app.handlers, name)
+        if fn not in lst:
+            lst.append(fn)
+
+
+def unregister_handlers() -> None:
+    for name, fn in reversed(HANDLERS):
+        lst = getattr(bpy.app.handlers, name)
+        while fn in lst:
+            lst.remove(fn)
+    clear()
+
+
+# ---------------------------------------------------------------------------------------- API
+def evaluate_now(rig, depsgraph=None) -> np.ndarray | None:
+    """Bring one character's corrective key up to date from its evaluated pose (forced write).
+    Returns the offsets (V, 3) in use (zeros when switched off), or None without correctives."""
+    got = _entry(rig)
+    if got is None:
+        return None
+    e, body, key, kb, basis_kb = got
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    e.dirty = True
+    src = rig.evaluated_get(depsgraph)
+    cio.read_bone_matrices(src, "matrix", e.buf)
+    e.live._last_input.clear()
+    e.live.update_from_host(e.buf)
+    _apply(rig, e, key, kb, basis_kb, None, True)
+    if rig.atlas.correctives and not rig.atlas.correctives_baked:
+        return e.live.delta.copy()
+    return np.zeros((e.num_vertices, 3))
+
+
+def stats(rig) -> dict | None:
+    e = STATE.entries.get(rig.session_uid)
+    if e is None:
+        return None
+    return {"writes": e.writes, "predicted": e.predicted, "verified_rewrites": e.verified_rewrites,
+            "updates": e.live.updates, "skipped": e.live.skipped,
+            "groups_recomputed": e.groups_recomputed}

@@ -1,0 +1,284 @@
+"""Live pose correctives in Blender: parity with Model.forward, switches, rotation modes,
+constraints, playback, renders, several characters, save/reload, undo resets, baking."""
+
+import bpy
+import numpy as np
+import pytest
+
+from atlas_addon import api
+from atlas_addon.core import Params
+from atlas_addon.core import rigplan as rp
+from atlas_addon.core.posing import local_rotations
+from atlas_addon.core.rotation import matrix_to_euler_xyz
+from atlas_addon.drivers import bake, evaluator
+from atlas_addon.rig import character
+from atlas_bpy_helpers import random_params
+
+TOL = 1e-5
+
+
+@pytest.fixture
+def corr_model_path(model_path, model):
+    if not model.has_correctives:
+        pytest.skip(f"model {model.name} has no correctives block")
+    return model_path
+
+
+def _key_offsets(rig):
+    body = character.body_of(rig)
+    kbs = body.data.shape_keys.key_blocks
+    n = len(body.data.vertices)
+    a, b = np.empty(n * 3, np.float32), np.empty(n * 3, np.float32)
+    kbs[rp.CORRECTIVE_KEY].points.foreach_get("co", a)
+    kbs[rp.BASIS_KEY].points.foreach_get("co", b)
+    return (a - b).reshape(-1, 3)
+
+
+def _update():
+    bpy.context.view_layer.update()
+
+
+def test_parity_with_correctives_over_random_poses(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    worst = 0.0
+    for i in range(20):
+        p = random_params(model, rng, pose_scale=0.5)
+        api.set_params(rig, p)
+        _update()
+        out = model.forward(api.get_params(rig), correctives=True)
+        assert np.abs(out.correctives).max() > 1e-4  # the poses really exercise the correctives
+        err = np.abs(api.evaluated_vertices(rig) - out.vertices).max()
+        worst = max(worst, err)
+        assert err <= TOL, f"pose {i}: {err:.3g} m"
+    print(f"live-corrective parity over 20 poses: {worst:.2e} m")
+
+
+def test_rest_pose_gives_exactly_zero_correctives(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    assert np.abs(_key_offsets(rig)).max() > 0
+    p = api.get_params(rig)
+    p.pose[:] = 0
+    api.set_params(rig, p)
+    _update()
+    assert np.all(_key_offsets(rig) == 0.0)
+
+
+def test_switch_off_zeroes_the_key_and_on_restores(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    api.set_correctives_enabled(rig, False)
+    _update()
+    assert not api.correctives_enabled(rig)
+    assert np.all(_key_offsets(rig) == 0.0)
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=False).vertices, atol=TOL)
+    api.set_correctives_enabled(rig, True)
+    _update()
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+
+
+def test_any_rotation_mode_and_constraints_count(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    p = random_params(model, rng)
+    api.set_params(rig, p)
+    _update()
+    want = api.corrective_offsets(rig)
+    # same rotations expressed as quaternions / axis-angle / ZXY Euler
+    for k, pb in enumerate(rig.pose.bones):
+        m = pb.matrix_basis.copy()
+        pb.rotation_mode = ("QUATERNION", "AXIS_ANGLE", "ZXY")[k % 3]
+        pb.matrix_basis = m
+    _update()
+    assert np.abs(_key_offsets(rig) - want).max() < 1e-5
+    # a constraint changes the evaluated pose: correctives follow the evaluated pose
+    elbow = next(pb for pb in rig.pose.bones if "elbow" in pb.name)
+    c = elbow.constraints.new("LIMIT_ROTATION")
+    c.use_limit_x = True
+    c.min_x = c.max_x = 0.9
+    c.owner_space = "LOCAL"
+    _update()
+    mats = api.evaluated_joint_matrices(rig, world=False)
+    pose = matrix_to_euler_xyz(local_rotations(mats, model.joint_rest_matrices, model.joint_parents))
+    ref = model.correctives.evaluate(pose)
+    assert np.abs(_key_offsets(rig) - ref).max() < 2e-5
+    j = model.joint_index(elbow.name)
+    assert abs(pose[j, 0] - 0.9) < 1e-4
+
+
+def test_playback_follows_the_animation(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    scene = bpy.context.scene
+    p0, p1 = random_params(model, rng), random_params(model, rng)
+    p1.shape, p1.skeleton = p0.shape, p0.skeleton
+    order = character.bone_order(rig, model)
+    for frame, p in ((1, p0), (11, p1)):
+        api.set_params(rig, p)
+        for pb in rig.pose.bones:
+            pb.keyframe_insert("rotation_euler", frame=frame)
+    for f in (1, 4, 11):
+        scene.frame_set(f)
+        out = model.forward(api.get_params(rig), correctives=True)
+        np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=TOL)
+    st = evaluator.stats(rig)
+    assert st["predicted"] > 0  # frame_change_pre predicted from the f-curves
+    del order
+
+
+def test_interactive_pose_change_needs_no_second_pass(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    before = dict(evaluator.stats(rig))
+    pb = rig.pose.bones[5]
+    pb.rotation_euler.x += 0.3
+    _update()
+    after = evaluator.stats(rig)
+    assert after["predicted"] == before["predicted"] + 1
+    assert after["verified_rewrites"] == before["verified_rewrites"]
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    # nothing changed: no work, no write
+    _update()
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    assert evaluator.stats(rig)["writes"] == after["writes"]
+
+
+def test_incremental_recomputes_only_affected_groups(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    j = next(i for i, n in enumerate(model.joint_names) if "elbow" in n)
+    rig.pose.bones[model.joint_names[j]].rotation_euler.x += 0.2
+    _update()
+    net = model.correctives
+    fpos = int(np.nonzero(net.feature_joints == j)[0][0])
+    assert evaluator.stats(rig)["groups_recomputed"] == len(net.groups_of_input[fpos])
+
+
+def test_several_characters_are_independent(corr_model_path, model, rng):
+    a = api.create_human(bpy.context, model=corr_model_path, name="A")
+    b = api.create_human(bpy.context, model=corr_model_path, name="B")
+    api.set_params(a, random_params(model, rng))
+    api.set_params(b, random_params(model, rng))
+    _update()
+    kb = _key_offsets(b).copy()
+    a.pose.bones[3].rotation_euler.z += 0.4
+    _update()
+    np.testing.assert_array_equal(_key_offsets(b), kb)
+    for rig in (a, b):
+        np.testing.assert_allclose(api.evaluated_vertices(rig),
+                                   model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+
+
+def test_survives_save_reload_and_cache_resets(corr_model_path, model, rng, tmp_path):
+    rig = api.create_human(bpy.context, model=corr_model_path, name="Saved")
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    path = str(tmp_path / "c.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rig = bpy.data.objects["Saved"]
+    assert evaluator.on_depsgraph_update_post in bpy.app.handlers.depsgraph_update_post
+    rig.pose.bones[4].rotation_euler.y += 0.3
+    _update()
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    evaluator.on_reset()  # what undo/redo/load do: the next update rebuilds and rewrites
+    rig.pose.bones[4].rotation_euler.y -= 0.1
+    _update()
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+
+
+def test_handlers_never_raise(corr_model_path, model, rng, caplog):
+    rig = api.create_human(bpy.context, model=corr_model_path, name="Broken")
+    body = character.body_of(rig)
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    body.data.vertices.add(3)  # vertex count no longer matches the model
+    body.data.update()
+    rig.pose.bones[2].rotation_euler.x += 0.2
+    _update()  # must not raise
+    evaluator.on_depsgraph_update_post(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    evaluator.on_frame_change_post(bpy.context.scene, None)
+
+
+def test_background_render_of_an_animation_gets_the_correctives(corr_model_path, model, rng, tmp_path):
+    """frame_change handlers read the render depsgraph's pose (the original is stale there)."""
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    scene = bpy.context.scene
+    p0 = Params()
+    p1 = random_params(model, rng, pose_scale=0.6)
+    p1.global_rotation[:] = 0
+    p1.global_translation[:] = 0
+    for frame, p in ((1, p0), (2, p1)):
+        api.set_params(rig, p)
+        for pb in rig.pose.bones:
+            pb.keyframe_insert("rotation_euler", frame=frame)
+    scene.frame_set(1)
+    seen = []
+
+    def probe(scn, depsgraph=None):  # runs after our handler: record the key the renderer uses
+        seen.append((scn.frame_current, depsgraph.mode if depsgraph else None, np.abs(_key_offsets(rig)).max()))
+
+    bpy.app.handlers.frame_change_post.append(probe)
+    try:
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.render.resolution_x = scene.render.resolution_y = 16
+        scene.frame_start, scene.frame_end = 1, 2
+        scene.render.filepath = str(tmp_path / "f_")
+        cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+        scene.collection.objects.link(cam)
+        scene.camera = cam
+        bpy.ops.render.render(animation=True)
+    finally:
+        bpy.app.handlers.frame_change_post.remove(probe)
+    render = [s for s in seen if s[1] == "RENDER"]
+    assert any(f == 1 and m == 0.0 for f, _, m in render)
+    assert any(f == 2 and m > 1e-4 for f, _, m in render)
+
+
+def test_bake_then_clear(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    scene = bpy.context.scene
+    poses = [Params(), random_params(model, rng), random_params(model, rng)]
+    for frame, p in zip((1, 3, 5), poses):
+        p.global_rotation[:] = 0
+        p.global_translation[:] = 0
+        api.set_params(rig, p)
+        for pb in rig.pose.bones:
+            pb.keyframe_insert("rotation_euler", frame=frame)
+    live = {}
+    for f in range(1, 6):
+        scene.frame_set(f)
+        live[f] = api.evaluated_vertices(rig)
+    res = api.bake_correctives(rig, 1, 5)
+    assert res.frames == 5 and 1 <= res.keys <= 4  # frame 1 is the rest pose: no key
+    assert rig.atlas.correctives_baked
+    for f in range(1, 6):
+        scene.frame_set(f)
+        assert np.all(_key_offsets(rig) == 0.0)  # the live key is paused
+        np.testing.assert_allclose(api.evaluated_vertices(rig), live[f], atol=TOL)
+    assert api.clear_baked_correctives(rig) == res.keys
+    assert not bake.baked_keys(rig) and not rig.atlas.correctives_baked
+    scene.frame_set(3)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), live[3], atol=TOL)
+
+
+def test_bake_operator_and_cancel(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    bpy.context.view_layer.objects.active = rig
+    rig.pose.bones[6].rotation_euler.x = 0.8
+    rig.pose.bones[6].keyframe_insert("rotation_euler", frame=1)
+    assert bpy.ops.atlas.bake_correctives(frame_start=1, frame_end=3) == {"FINISHED"}
+    assert rig.atlas.correctives_baked and len(bake.baked_keys(rig)) == 1  # identical frames share a key
+    assert bpy.ops.atlas.clear_baked_correctives() == {"FINISHED"}
+    gen = bake.iter_bake(rig, 1, 10)
+    next(gen)
+    gen.close()  # Esc in the modal operator
+    assert not bake.baked_keys(rig) and not rig.atlas.correctives_baked
