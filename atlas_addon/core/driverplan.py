@@ -5,7 +5,7 @@ Drivers are built from the parameters stored on the armature object (``Object.at
 
 1. **attributes**: ``ℓ_a = ℓ̄_a + Σ_k B_ka β^k + ℓ_direct,a`` (exactly :meth:`Model.skeletal_attributes`)
    for every attribute, written to the array custom property ``["atlas_attributes"]`` of the
-   *armature datablock* (:data:`ATTRIBUTE_PROPERTY`);
+   *body's Key datablock* (:data:`ATTRIBUTE_PROPERTY`);
 2. **bones and keys**:
    * pose-bone ``location`` <- bone-length attributes in the bone's rest frame,
      ``loc_j = PreRot_jᵀ · t_attr(j)`` with ``t_attr = attribute_translation · ℓ`` (1-3 terms);
@@ -19,14 +19,16 @@ rotations are never driven.
 
 Why two levels: a bone channel then reads 1-3 attribute values instead of K latents + the direct
 attributes (the 77-joint default body: ~1.7k driver variables instead of ~5.7k, about 3x less driver
-time per update and at build). The intermediate values live on the armature *datablock*, a separate
-ID: driving a property of the armature object from the same object's parameters would be a
-dependency cycle.
+time per update and at build). The intermediate values live on the **body's Key datablock** (owner
+token ``"KEY_DATA"``): Blender re-runs every driver of an armature object *and of its armature
+datablock* on each pose change, but not the drivers of the Key, so hosting level 1 there keeps
+posing cheap (measured on the default body: pose change 5.2 -> 4.2 ms). Driving a property of the
+armature object from the same object's parameters would be a dependency cycle.
 
 Blender stores at most 255 characters of a driver expression. Coefficients are printed with 8
 significant digits (float32 exact), fewer if needed (down to a precision that still keeps the
 channel within ``1e-7`` at |β| = 10). If a channel still does not fit (models with many latents)
-its terms are split into *partial sums*: drivers on scalar custom properties of the armature
+its terms are split into *partial sums*: drivers on scalar custom properties of the Key
 datablock (``["atlas_partial_N"]``), read back by the channel's driver.
 """
 
@@ -52,7 +54,7 @@ PARAM_PATHS = {
     "attribute": "atlas.attributes[{i}].value",
 }
 PARTIAL_PROPERTY = "atlas_partial_{i}"
-ATTRIBUTE_PROPERTY = "atlas_attributes"  # (A,) array on the armature datablock: the skeletal attributes ℓ
+ATTRIBUTE_PROPERTY = "atlas_attributes"  # (A,) array on the body's Key datablock: the skeletal attributes ℓ
 MAX_EXPRESSION_LENGTH = 255
 # functions of Blender's simple-expression evaluator (BLI_expr_pylike_eval) that we allow
 SIMPLE_FUNCTIONS = frozenset({"exp", "pow", "min", "max", "abs", "sqrt", "log", "clamp", "floor", "ceil"})
@@ -64,7 +66,7 @@ _LN2 = math.log(2.0)
 @dataclass(frozen=True)
 class VariableSpec:
     """A driver variable (``SINGLE_PROP``). ``source`` is ``"RIG"`` (the armature object) or
-    ``"RIG_DATA"`` (its armature datablock, for partial sums)."""
+    ``"KEY_DATA"`` (custom properties of the body's Key datablock: attributes, partial sums)."""
 
     name: str
     source: str
@@ -76,7 +78,7 @@ class DriverSpec:
     """One driven channel.
 
     ``owner`` is ``"RIG"`` (armature object: pose bones), ``"KEY"`` (the body mesh's shape keys) or
-    ``"RIG_DATA"`` (armature datablock: partial sums). ``index`` is the array index (-1 = scalar).
+    ``"KEY_DATA"`` (custom properties of the body's Key: attributes, partial sums). ``index`` is the array index (-1 = scalar).
     The channel's value is ``constant + Σ coefficients[i] · variables[i]``, passed through ``exp``
     when ``function == "exp"``; ``expression`` is the same thing as Blender text.
     """
@@ -100,7 +102,7 @@ class DriverSpec:
 @dataclass(frozen=True)
 class DriverPlan:
     drivers: tuple[DriverSpec, ...]
-    partial_properties: tuple[str, ...]  # scalar custom properties to create on the armature datablock
+    partial_properties: tuple[str, ...]  # scalar custom properties to create on the Key datablock
     array_properties: tuple[tuple[str, int], ...] = ()  # (name, length) array custom properties there
 
     def of_kind(self, kind: str) -> list[DriverSpec]:
@@ -238,7 +240,7 @@ class _Builder:
 
     def channel(self, owner: str, path: str, index: int, constant: float,
                 terms: list[tuple[float, str, str]], function: str, kind: str, joint: int = -1) -> None:
-        """terms: (coefficient, source "RIG"/"RIG_DATA", data path). Zero coefficients are dropped."""
+        """terms: (coefficient, source "RIG"/"KEY_DATA", data path). Zero coefficients are dropped."""
         terms = [(float(c), src, p) for c, src, p in terms if abs(c) > _ZERO]
         if abs(constant) <= _ZERO:
             constant = 0.0
@@ -252,14 +254,14 @@ class _Builder:
                 self._add(owner, path, index, expr, names, [(src, p) for _, src, p in terms],
                           constant, coefs, function, kind, joint, digits)
                 return
-        # too long: split the terms into partial sums on the armature datablock
+        # too long: split the terms into partial sums on the Key datablock
         chunk = 14
         new_terms: list[tuple[str, str]] = []
         for start in range(0, len(terms), chunk):
             prop = PARTIAL_PROPERTY.format(i=len(self.partials))
             self.partials.append(prop)
-            self.channel("RIG_DATA", f'["{prop}"]', -1, 0.0, terms[start:start + chunk], "linear", "partial", joint)
-            new_terms.append(("RIG_DATA", f'["{prop}"]'))
+            self.channel("KEY_DATA", f'["{prop}"]', -1, 0.0, terms[start:start + chunk], "linear", "partial", joint)
+            new_terms.append(("KEY_DATA", f'["{prop}"]'))
         names = variable_names(len(new_terms))
         expr = format_linear(constant, [(1.0, n) for n in names], 8, function)
         self._add(owner, path, index, expr, names, new_terms, constant, [1.0] * len(new_terms), function, kind,
@@ -275,7 +277,7 @@ class _Builder:
 
 
 def attribute_path(a: int) -> str:
-    """Variable path of attribute ``a``'s value ℓ_a on the armature datablock."""
+    """Variable path of attribute ``a``'s value ℓ_a on the Key datablock."""
     return f'["{ATTRIBUTE_PROPERTY}"][{a}]'
 
 
@@ -311,11 +313,11 @@ def plan_drivers(model, mesh_spec=None) -> DriverPlan:
     prerot = np.asarray(model.prerotation_matrices, dtype=np.float64)
     loc_coef = np.einsum("jba,jbn->jan", prerot, trans)  # (J, 3, A): PreRotᵀ · attribute translation
     used = (np.abs(loc_coef).max(axis=(0, 1), initial=0.0) > _ZERO) | (np.abs(scale).max(axis=0, initial=0.0) > _ZERO)
-    # --- level 1: ℓ_a = mean_a + Σ_k B_ka β_k + d_a on the armature datablock
+    # --- level 1: ℓ_a = mean_a + Σ_k B_ka β_k + d_a on the Key datablock
     for a in np.nonzero(used)[0]:
         terms = [(float(basis[k, a]), "RIG", PARAM_PATHS["skeleton"].format(i=k)) for k in range(K)]
         terms.append((1.0, "RIG", PARAM_PATHS["attribute"].format(i=int(a))))
-        b.channel("RIG_DATA", f'["{ATTRIBUTE_PROPERTY}"]', int(a), float(mean[a]), terms, "linear", "attribute")
+        b.channel("KEY_DATA", f'["{ATTRIBUTE_PROPERTY}"]', int(a), float(mean[a]), terms, "linear", "attribute")
     # --- level 2: bones from ℓ
     for j in range(J):
         name = model.joint_names[j]
@@ -323,12 +325,12 @@ def plan_drivers(model, mesh_spec=None) -> DriverPlan:
             row = loc_coef[j, c]
             nz = np.nonzero(np.abs(row) > _ZERO)[0]
             if nz.size:
-                terms = [(float(row[a]), "RIG_DATA", attribute_path(int(a))) for a in nz]
+                terms = [(float(row[a]), "KEY_DATA", attribute_path(int(a))) for a in nz]
                 b.channel("RIG", _bone_path(name, "location"), c, 0.0, terms, "linear", "location", j)
         w = scale[j]
         nz = np.nonzero(np.abs(w) > _ZERO)[0]
         if nz.size:
-            terms = [(float(w[a]) * _LN2, "RIG_DATA", attribute_path(int(a))) for a in nz]
+            terms = [(float(w[a]) * _LN2, "KEY_DATA", attribute_path(int(a))) for a in nz]
             for c in range(3):
                 b.channel("RIG", _bone_path(name, "scale"), c, 0.0, terms, "exp", "scale", j)
     arrays = ((ATTRIBUTE_PROPERTY, A),) if used.any() else ()
@@ -351,17 +353,17 @@ def evaluate_plan(plan: DriverPlan, values: dict[str, float], use_expressions: b
     out: dict[tuple, float] = {}
     data_values: dict[str, float] = {}
     rank = {"partial": 0, "attribute": 1}
-    ordered = sorted(plan.drivers, key=lambda d: rank.get(d.kind, 2) if d.owner == "RIG_DATA" else 3)
+    ordered = sorted(plan.drivers, key=lambda d: rank.get(d.kind, 2) if d.owner == "KEY_DATA" else 3)
     for d in ordered:
         vals = {}
         for v in d.variables:
-            vals[v.name] = data_values[v.data_path] if v.source == "RIG_DATA" else values.get(v.data_path, 0.0)
+            vals[v.name] = data_values[v.data_path] if v.source == "KEY_DATA" else values.get(v.data_path, 0.0)
         if use_expressions:
             x = evaluate_expression(d.expression, vals)
         else:
             lin = d.constant + sum(c * vals[v.name] for c, v in zip(d.coefficients, d.variables))
             x = math.exp(lin) if d.function == "exp" else lin
-        if d.owner == "RIG_DATA":
+        if d.owner == "KEY_DATA":
             data_values[_output_path(d)] = x
         out[d.key] = x
     return out

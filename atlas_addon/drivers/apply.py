@@ -53,30 +53,28 @@ def make_driver(owner: bpy.types.ID, data_path: str, index: int, expression: str
 def _owner(spec_owner: str, rig, key):
     if spec_owner == "RIG":
         return rig
-    if spec_owner == "RIG_DATA":
-        return rig.data
-    if spec_owner == "KEY":
+    if spec_owner in ("KEY", "KEY_DATA"):
         return key
     raise ValueError(spec_owner)
 
 
 def apply_plan(plan: DriverPlan, rig: bpy.types.Object, key: bpy.types.Key | None) -> list[bpy.types.FCurve]:
-    """Create every driver of the plan (idempotent). The custom properties the datablock drivers write
-    (attribute array, partial sums) are created on the armature datablock first so every variable
-    path resolves."""
+    """Create every driver of the plan (idempotent). The custom properties the level-1 drivers write
+    (attribute array, partial sums) are created on the body's Key datablock first so every variable
+    path resolves (see :mod:`atlas_addon.core.driverplan` for why they live there)."""
+    if key is None:
+        raise ValueError("the character's body has no shape keys (the Key datablock hosts the attribute drivers)")
     for prop in plan.partial_properties:
-        if prop not in rig.data:
-            rig.data[prop] = 0.0
+        if prop not in key:
+            key[prop] = 0.0
     for prop, size in plan.array_properties:  # e.g. the skeletal attributes ℓ (level-1 drivers)
-        cur = rig.data.get(prop)
+        cur = key.get(prop)
         if cur is None or len(cur) != size:
-            rig.data[prop] = [0.0] * size
-    sources = {"RIG": ("OBJECT", rig), "RIG_DATA": ("ARMATURE", rig.data)}
+            key[prop] = [0.0] * size
+    sources = {"RIG": ("OBJECT", rig), "KEY_DATA": ("KEY", key)}
     out = []
     for spec in plan.drivers:
         owner = _owner(spec.owner, rig, key)
-        if owner is None:
-            continue
         variables = [(v.name, *sources[v.source], v.data_path) for v in spec.variables]
         out.append(make_driver(owner, spec.data_path, spec.index, spec.expression, variables))
     return out

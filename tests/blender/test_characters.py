@@ -42,7 +42,7 @@ def test_duplicate_keeps_working(model_path, model, rng):
     assert copy.atlas.body == cbody and cbody.parent == copy and cbody.modifiers[0].object == copy
     for fc in drivers_apply.iter_character_drivers(copy, cbody.data.shape_keys):  # every target remapped
         for v in fc.driver.variables:
-            assert v.targets[0].id in (copy, copy.data), (fc.data_path, v.targets[0].id)
+            assert v.targets[0].id in (copy, cbody.data.shape_keys), (fc.data_path, v.targets[0].id)
     v_orig = api.evaluated_vertices(rig)
     q = random_params(model, rng)
     api.set_params(copy, q)

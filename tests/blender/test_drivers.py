@@ -35,7 +35,7 @@ def test_every_driver_is_simple_valid_and_planned(model_path, model):
         assert [v.name for v in d.variables] == [v.name for v in spec.variables]
         for v, vs in zip(d.variables, spec.variables):
             assert v.targets[0].data_path == vs.data_path
-            assert v.targets[0].id == (rig if vs.source == "RIG" else rig.data)
+            assert v.targets[0].id == (rig if vs.source == "RIG" else character.body_of(rig).data.shape_keys)
         seen.add((fc.data_path, fc.array_index))
     assert not any("rotation" in p for p, _ in seen)
 
@@ -97,7 +97,8 @@ def test_many_latents_partial_sums(tmp_path):
     model.save(path)
     rig = api.create_human(bpy.context, model=str(path))
     plan = dp.plan_drivers(model, rp.plan_mesh(model))
-    assert plan.partial_properties and all(p in rig.data for p in plan.partial_properties)
+    key = api.body_of(rig).data.shape_keys
+    assert plan.partial_properties and all(p in key for p in plan.partial_properties)
     assert all(fc.driver.is_simple_expression for fc in _drivers(rig))
     rng = np.random.default_rng(0)
     p = Params(skeleton=rng.normal(0, 1, 60), skeletal_attributes=rng.normal(0, 0.1, model.num_attributes),

@@ -79,7 +79,7 @@ def test_small_driver_values_are_exact(model_path, model):
         if d.kind in ("location", "scale"):
             got = getattr(ev.pose.bones[d.data_path.split('"')[1]], d.kind)[d.index]
         elif d.kind == "attribute":
-            got = ev.data[dp.ATTRIBUTE_PROPERTY][d.index]
+            got = body.data.shape_keys[dp.ATTRIBUTE_PROPERTY][d.index]
         elif d.kind == "shape":
             got = body.data.shape_keys.key_blocks[d.data_path.split('"')[1]].value
         else:

@@ -98,11 +98,11 @@ def test_bone_drivers_only_touch_location_and_scale(model, plan):
     for d in plan.of_kind("location") + plan.of_kind("scale"):
         assert d.owner == "RIG"
         assert d.data_path.endswith(".location") or d.data_path.endswith(".scale")
-        for v in d.variables:  # bones read the attribute values ℓ on the armature datablock
-            assert v.source == "RIG_DATA" and v.data_path.startswith(f'["{dp.ATTRIBUTE_PROPERTY}"][')
+        for v in d.variables:  # bones read the attribute values ℓ on the Key datablock
+            assert v.source == "KEY_DATA" and v.data_path.startswith(f'["{dp.ATTRIBUTE_PROPERTY}"][')
         assert 1 <= len(d.variables) <= 3
     for d in plan.of_kind("attribute"):  # ℓ from latents + direct attributes only (never surface params)
-        assert d.owner == "RIG_DATA" and d.data_path == f'["{dp.ATTRIBUTE_PROPERTY}"]'
+        assert d.owner == "KEY_DATA" and d.data_path == f'["{dp.ATTRIBUTE_PROPERTY}"]'
         assert all(v.source == "RIG" and v.data_path.startswith(("atlas.skeleton[", "atlas.attributes["))
                    for v in d.variables)
     assert plan.array_properties == ((dp.ATTRIBUTE_PROPERTY, model.num_attributes),)
@@ -164,7 +164,7 @@ def test_many_latents_use_partial_sums():
     plan = dp.plan_drivers(m)
     assert plan.partial_properties
     parts = plan.of_kind("partial")
-    assert parts and all(d.owner == "RIG_DATA" and d.data_path.startswith('["atlas_partial_') for d in parts)
+    assert parts and all(d.owner == "KEY_DATA" and d.data_path.startswith('["atlas_partial_') for d in parts)
     for d in plan.drivers:
         assert dp.is_simple_subset(d.expression), (len(d.expression), d.expression)
     rng = np.random.default_rng(3)
