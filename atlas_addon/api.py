@@ -33,6 +33,7 @@ __all__ = [
     "sample", "randomize", "apply_preset", "presets", "pose_preset", "measurements", "model_of", "body_of",
     "find_characters", "rebuild_drivers", "reset_params", "AtlasError",
     "set_correctives_enabled", "correctives_enabled", "corrective_offsets", "bake_correctives", "clear_baked_correctives",
+    "repair_correctives",
 ]
 
 
@@ -258,6 +259,14 @@ def bake_correctives(armature, frame_start: int, frame_end: int, step: int = 1, 
     from .drivers import bake
 
     return bake.bake(_rig(armature), frame_start, frame_end, step, verbose=verbose)
+
+
+def repair_correctives(armature) -> bool:
+    """(Re)create the fast live-corrective sink of a character (after Shift+D or a deleted helper).
+    Returns True if the character now uses it."""
+    from .drivers import evaluator
+
+    return evaluator.repair(_rig(armature))
 
 
 def clear_baked_correctives(armature) -> int:

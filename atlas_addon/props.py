@@ -84,6 +84,9 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
                               description="Apply the model's pose-corrective shapes")
     has_correctives: BoolProperty(name="Has Correctives", default=False,
                                   description="The model ships pose correctives")
+    corrective_helper: PointerProperty(type=bpy.types.Object, name="Corrective Helper",
+                                       description="Hidden mesh holding the live corrective offsets "
+                                                   "(read by the body's Geometry Nodes modifier)")
     correctives_baked: BoolProperty(name="Correctives Baked", default=False,
                                     description="Pose correctives are baked into keyframed shape keys; the live "
                                                 "evaluator is paused for this character until the bake is cleared")

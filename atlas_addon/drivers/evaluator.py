@@ -32,6 +32,7 @@ from ..core import rigplan as rp
 from ..core.live import LiveCorrectives
 from ..core.rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix, axis_angle_to_matrix
 from ..log import get_logger, log_once
+from . import corrective_sink as sink
 
 log = get_logger(__name__)
 
@@ -55,6 +56,7 @@ class _Entry:
         self.dirty = True  # force a write on the next evaluation
         self.nonzero = True  # the key may hold non-zero offsets
         self.fcurves: tuple | None = None  # (signature, [(bone, kind, index, fcurve)])
+        self.helper_name = ""  # nodes sink in use ("" = shape-key sink)
         self.writes = 0
         self.predicted = 0
         self.verified_rewrites = 0
@@ -140,8 +142,65 @@ def _entry(rig):
         e = _Entry(rig, body, model)
         if tuple(pb.name for pb in rig.pose.bones) != e.names:
             return None
+        _resolve_sink(rig, body, e)
         STATE.entries[uid] = e
+    elif e.helper_name and not _helper_ok(rig, body, e):
+        _resolve_sink(rig, body, e)
+        e.dirty = True
     return e, body, key, kb, basis
+
+
+def _helper_ok(rig, body, e) -> bool:
+    h = rig.atlas.corrective_helper
+    return h is not None and h.name == e.helper_name and h.parent == rig and sink.MODIFIER in body.modifiers
+
+
+def _resolve_sink(rig, body, e) -> None:
+    """Pick the nodes sink if the character owns a valid helper, else the shape-key sink. A body whose
+    modifier points at another character's helper (a Shift+D copy) is disconnected from it and
+    queued for repair, so it never shows someone else's correctives."""
+    helper = sink.helper_of(rig, body)
+    e.helper_name = helper.name if helper is not None else ""
+    if helper is None:
+        mod = sink.modifier(body)
+        if mod is not None and mod.node_group is not None:
+            try:
+                ident = sink._input_identifier(mod.node_group)
+                if mod[ident] is not None:
+                    mod[ident] = None
+            except (KeyError, RuntimeError):
+                pass
+        _schedule_repair(rig.name)
+
+
+_REPAIR: set[str] = set()
+
+
+def _schedule_repair(rig_name: str) -> None:
+    """Create/repair a character's nodes sink from a timer (never inside a depsgraph handler)."""
+    if rig_name in _REPAIR or bpy.app.background:
+        return  # background scripts: the shape-key sink works; api.repair_correctives() upgrades
+    _REPAIR.add(rig_name)
+
+    def run():
+        _REPAIR.discard(rig_name)
+        rig = bpy.data.objects.get(rig_name)
+        if rig is not None and rig.type == "ARMATURE" and rig.atlas.role == "RIG":
+            try:
+                repair(rig)
+            except Exception:  # noqa: BLE001
+                log_once(log, f"repair:{rig_name}", f"ATLAS correctives: could not repair '{rig_name}'",
+                         exc_info=True)
+        return None
+
+    bpy.app.timers.register(run, first_interval=0.0)
+
+
+def repair(rig) -> bool:
+    """(Re)create the fast nodes sink of a character; True if it now uses it."""
+    ok = sink.ensure(rig)
+    STATE.entries.pop(rig.session_uid, None)
+    return ok
 
 
 def _may_write(scene, depsgraph) -> bool:
@@ -155,13 +214,21 @@ def _may_write(scene, depsgraph) -> bool:
 
 
 # ---------------------------------------------------------------------------------------- write
-def _write(e: _Entry, key, kb, basis_kb, delta: np.ndarray | None) -> None:
-    cio.read_key_coordinates(basis_kb, e.basis)
-    if delta is None:
-        e.out[:] = e.basis
+def _write(e: _Entry, key, kb, basis_kb, delta: np.ndarray | None, rig=None) -> None:
+    helper = rig.atlas.corrective_helper if (rig is not None and e.helper_name) else None
+    if helper is not None:
+        if delta is None:
+            e.out[:] = 0.0
+        else:
+            e.out[:] = delta.reshape(-1)
+        sink.write_nodes(helper, e.out)
     else:
-        np.add(e.basis, delta.reshape(-1), out=e.out, casting="unsafe")
-    cio.write_key_coordinates(key, kb, e.out)
+        cio.read_key_coordinates(basis_kb, e.basis)
+        if delta is None:
+            e.out[:] = e.basis
+        else:
+            np.add(e.basis, delta.reshape(-1), out=e.out, casting="unsafe")
+        cio.write_key_coordinates(key, kb, e.out)
     e.nonzero = delta is not None and bool(np.any(delta))
     e.dirty = False
     e.writes += 1
@@ -173,11 +240,11 @@ def _apply(rig, e, key, kb, basis_kb, result, force: bool) -> bool:
         e.groups_recomputed = e.live.state.last_groups_recomputed
     if not rig.atlas.correctives or rig.atlas.correctives_baked:
         if e.nonzero or e.dirty:
-            _write(e, key, kb, basis_kb, None)  # switched off: corrective key zeroed
+            _write(e, key, kb, basis_kb, None, rig)  # switched off: corrective zeroed
             return True
         return False
     if result is not None or force:
-        _write(e, key, kb, basis_kb, e.live.delta)
+        _write(e, key, kb, basis_kb, e.live.delta, rig)
         return True
     return False
 
@@ -439,10 +506,31 @@ def evaluate_now(rig, depsgraph=None) -> np.ndarray | None:
     return np.zeros((e.num_vertices, 3))
 
 
+def applied_offsets(rig) -> np.ndarray | None:
+    """(V, 3) offsets currently stored in the character's active sink (what Blender evaluates)."""
+    got = _entry(rig)
+    if got is None:
+        return None
+    e, body, key, kb, basis_kb = got
+    helper = rig.atlas.corrective_helper if e.helper_name else None
+    if helper is not None:
+        return sink.read_nodes(helper)
+    a = cio.read_key_coordinates(kb)
+    b = cio.read_key_coordinates(basis_kb)
+    return (a - b).reshape(-1, 3)
+
+
+def sink_kind(rig) -> str | None:
+    got = _entry(rig)
+    if got is None:
+        return None
+    return "NODES" if got[0].helper_name else "SHAPE_KEY"
+
+
 def stats(rig) -> dict | None:
     e = STATE.entries.get(rig.session_uid)
     if e is None:
         return None
     return {"writes": e.writes, "predicted": e.predicted, "verified_rewrites": e.verified_rewrites,
             "updates": e.live.updates, "skipped": e.live.skipped,
-            "groups_recomputed": e.groups_recomputed}
+            "groups_recomputed": e.groups_recomputed, "sink": "NODES" if e.helper_name else "SHAPE_KEY"}

@@ -258,6 +258,11 @@ def build_character(context, model, model_path: str = "", name: str = "ATLAS", p
     timer.lap("drivers")
 
     character.apply_corrective_flag(rig)
+    if model.has_correctives:  # 7. live-corrective sink (helper object + Geometry Nodes modifier)
+        from ..drivers import corrective_sink
+
+        corrective_sink.ensure(rig)
+    timer.lap("correctives")
     if params is not None:
         character.set_params(rig, params, model)
     rig.update_tag()

@@ -39,7 +39,7 @@ def test_duplicate_keeps_working(model_path, model, rng):
     assert copy != rig and character.is_rig(copy)
     cbody = character.body_of(copy)
     assert cbody is not None and cbody != body and cbody.data != body.data
-    assert copy.atlas.body == cbody and cbody.parent == copy and cbody.modifiers[0].object == copy
+    assert copy.atlas.body == cbody and cbody.parent == copy and next(m for m in cbody.modifiers if m.type == "ARMATURE").object == copy
     for fc in drivers_apply.iter_character_drivers(copy, cbody.data.shape_keys):  # every target remapped
         for v in fc.driver.variables:
             assert v.targets[0].id in (copy, cbody.data.shape_keys), (fc.data_path, v.targets[0].id)

@@ -25,13 +25,8 @@ def corr_model_path(model_path, model):
 
 
 def _key_offsets(rig):
-    body = character.body_of(rig)
-    kbs = body.data.shape_keys.key_blocks
-    n = len(body.data.vertices)
-    a, b = np.empty(n * 3, np.float32), np.empty(n * 3, np.float32)
-    kbs[rp.CORRECTIVE_KEY].points.foreach_get("co", a)
-    kbs[rp.BASIS_KEY].points.foreach_get("co", b)
-    return (a - b).reshape(-1, 3)
+    """Offsets in the character's active corrective sink (helper attribute or shape key)."""
+    return evaluator.applied_offsets(rig)
 
 
 def _update():
@@ -282,3 +277,46 @@ def test_bake_operator_and_cancel(corr_model_path, model, rng):
     next(gen)
     gen.close()  # Esc in the modal operator
     assert not bake.baked_keys(rig) and not rig.atlas.correctives_baked
+
+
+def test_fast_nodes_sink_by_default_and_duplicates_repair(corr_model_path, model, rng):
+    from atlas_addon.drivers import corrective_sink
+
+    rig = api.create_human(bpy.context, model=corr_model_path, name="Orig")
+    assert evaluator.sink_kind(rig) == "NODES"
+    body = character.body_of(rig)
+    assert body.modifiers[0].name == corrective_sink.MODIFIER  # before the Armature modifier
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    key_kb = body.data.shape_keys.key_blocks[rp.CORRECTIVE_KEY]
+    a = np.empty(len(body.data.vertices) * 3, np.float32)
+    key_kb.points.foreach_get("co", a)
+    b = np.empty_like(a)
+    body.data.shape_keys.key_blocks[rp.BASIS_KEY].points.foreach_get("co", b)
+    assert np.all(a == b)  # the shape-key sink is idle
+    # Shift+D: the copy must not show the original's correctives; it falls back, then repairs
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o in (rig, body))
+    bpy.context.view_layer.objects.active = rig
+    assert bpy.ops.object.duplicate() == {"FINISHED"}
+    copy = next(o for o in bpy.context.selected_objects if o.type == "ARMATURE")
+    api.set_params(copy, random_params(model, rng))
+    _update()
+    assert evaluator.sink_kind(copy) == "SHAPE_KEY"
+    want = model.forward(api.get_params(copy), correctives=True).vertices
+    np.testing.assert_allclose(api.evaluated_vertices(copy), want, atol=TOL)
+    assert api.repair_correctives(copy)
+    copy.pose.bones[3].rotation_euler.x += 0.2
+    _update()
+    assert evaluator.sink_kind(copy) == "NODES" and copy.atlas.corrective_helper != rig.atlas.corrective_helper
+    np.testing.assert_allclose(api.evaluated_vertices(copy),
+                               model.forward(api.get_params(copy), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    # helper deleted by the user: falls back to the shape key, still exact
+    bpy.data.objects.remove(rig.atlas.corrective_helper)
+    rig.pose.bones[3].rotation_euler.x += 0.2
+    _update()
+    assert evaluator.sink_kind(rig) == "SHAPE_KEY"
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)

@@ -51,7 +51,11 @@ def test_body_mesh(model_path, model):
     smooth = np.empty(len(me.polygons), dtype=bool)
     me.polygons.foreach_get("use_smooth", smooth)
     assert smooth.all()
-    (mod,) = body.modifiers
+    mods = [m for m in body.modifiers if m.type == "ARMATURE"]
+    assert len(mods) == 1 and len(body.modifiers) == (2 if model.has_correctives else 1)
+    if model.has_correctives:  # the live-corrective offsets come first (rest space)
+        assert body.modifiers[0].type == "NODES" and body.modifiers[1].type == "ARMATURE"
+    (mod,) = mods
     assert mod.type == "ARMATURE" and mod.object == rig
     assert mod.use_vertex_groups and not mod.use_bone_envelopes and not mod.use_deform_preserve_volume
 

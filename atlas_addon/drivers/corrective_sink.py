@@ -1,0 +1,184 @@
+"""Where the live corrective offsets are written (the "sink").
+
+**Nodes sink (default, fast).** Each character owns a hidden helper mesh object
+(``ATLAS_correctives.<rig>``, V loose vertices, no faces) whose float-vector point attribute
+``atlas_corrective`` holds the rest-space offsets. The body's first modifier is a Geometry Nodes
+modifier (shared node group *ATLAS Pose Correctives*) that adds the helper's attribute, by vertex
+index, to the body's positions — after shape keys, before the Armature modifier, exactly where the
+paper adds B^p(θ). Writing the offsets then re-copies only the small helper mesh on evaluation
+(measured on the default body: +0.1 ms per update), whereas rewriting a shape key makes Blender
+re-copy the whole Key datablock (102 keys × 13.7k vertices: +2.5 ms).
+
+**Key sink (fallback).** The body's ``ATLAS_corrective`` shape key (value 1, locked). Used when a
+character has no valid helper (a model built before this sink existed, a helper deleted or shared
+by a Shift+D duplicate) until :func:`ensure` repairs it; also the format bakes and exports rely on.
+
+Only :mod:`atlas_addon.drivers.evaluator` writes through this module.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ..bridge import corrective_io as cio
+from ..core import rigplan as rp
+from ..log import get_logger
+
+log = get_logger(__name__)
+
+NODE_GROUP = "ATLAS Pose Correctives"
+MODIFIER = "ATLAS Pose Correctives"
+ATTRIBUTE = "atlas_corrective"
+HELPER_PREFIX = "ATLAS_correctives."
+_GROUP_VERSION = 1
+
+
+def node_group() -> bpy.types.NodeTree:
+    """The shared node group (created once per file): position += helper attribute[index]."""
+    ng = bpy.data.node_groups.get(NODE_GROUP)
+    if ng is not None and ng.get("atlas_version") == _GROUP_VERSION:
+        return ng
+    if ng is None:
+        ng = bpy.data.node_groups.new(NODE_GROUP, "GeometryNodeTree")
+    ng.nodes.clear()
+    ng.interface.clear()
+    ng.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    sock = ng.interface.new_socket("Offsets", in_out="INPUT", socket_type="NodeSocketObject")
+    sock.description = "Helper object whose 'atlas_corrective' point attribute holds the offsets"
+    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    n, link = ng.nodes, ng.links.new
+    gin, gout = n.new("NodeGroupInput"), n.new("NodeGroupOutput")
+    info = n.new("GeometryNodeObjectInfo")
+    attr = n.new("GeometryNodeInputNamedAttribute")
+    attr.data_type = "FLOAT_VECTOR"
+    attr.inputs["Name"].default_value = ATTRIBUTE
+    sample = n.new("GeometryNodeSampleIndex")
+    sample.data_type = "FLOAT_VECTOR"
+    sample.domain = "POINT"
+    index = n.new("GeometryNodeInputIndex")
+    setpos = n.new("GeometryNodeSetPosition")
+    link(gin.outputs["Offsets"], info.inputs["Object"])
+    link(info.outputs["Geometry"], sample.inputs["Geometry"])
+    link(attr.outputs["Attribute"], sample.inputs[1])
+    link(index.outputs[0], sample.inputs["Index"])
+    link(gin.outputs["Geometry"], setpos.inputs["Geometry"])
+    link(sample.outputs[0], setpos.inputs["Offset"])
+    link(setpos.outputs[0], gout.inputs[0])
+    for i, node in enumerate((gin, info, attr, index, sample, setpos, gout)):
+        node.location = (200 * i, 0)
+    ng["atlas_version"] = _GROUP_VERSION
+    return ng
+
+
+def _input_identifier(ng) -> str:
+    for item in ng.interface.items_tree:
+        if getattr(item, "in_out", None) == "INPUT" and item.name == "Offsets":
+            return item.identifier
+    raise RuntimeError("node group has no Offsets input")
+
+
+def modifier(body):
+    return body.modifiers.get(MODIFIER)
+
+
+def helper_of(rig, body=None):
+    """The character's own helper object, or None (missing, wrong size, or not this rig's)."""
+    helper = rig.atlas.corrective_helper
+    if helper is None or helper.type != "MESH" or helper.parent != rig:
+        return None
+    if body is None:
+        from ..rig import character
+
+        body = character.body_of(rig)
+    if body is None or len(helper.data.vertices) != len(body.data.vertices):
+        return None
+    mod = modifier(body)
+    if mod is None or mod.node_group is None:
+        return None
+    try:
+        if mod[_input_identifier(mod.node_group)] is not helper:
+            return None
+    except (KeyError, RuntimeError):
+        return None
+    if ATTRIBUTE not in helper.data.attributes:
+        return None
+    return helper
+
+
+def ensure(rig) -> bool:
+    """Create or repair the nodes sink of a character (not inside depsgraph handlers). True if the
+    character has a working nodes sink afterwards."""
+    from ..rig import character
+
+    body = character.body_of(rig)
+    if body is None or not rig.atlas.has_correctives:
+        return False
+    if helper_of(rig, body) is not None:
+        return True
+    V = len(body.data.vertices)
+    helper = rig.atlas.corrective_helper
+    if helper is None or helper.parent != rig or helper.type != "MESH":
+        me = bpy.data.meshes.new(f"{HELPER_PREFIX}{rig.name}")
+        helper = bpy.data.objects.new(f"{HELPER_PREFIX}{rig.name}", me)
+        for coll in body.users_collection or (bpy.context.scene.collection,):
+            coll.objects.link(helper)
+        helper.parent = rig
+    me = helper.data
+    if len(me.vertices) != V:
+        me.clear_geometry()
+        me.vertices.add(V)
+    if ATTRIBUTE not in me.attributes:
+        me.attributes.new(ATTRIBUTE, "FLOAT_VECTOR", "POINT")
+    me.attributes[ATTRIBUTE].data.foreach_set("vector", np.zeros(V * 3, dtype=np.float32))
+    me.update()
+    helper.hide_viewport = True
+    helper.hide_render = True
+    helper.hide_select = True
+    helper.atlas.role = "NONE"
+    rig.atlas.corrective_helper = helper
+    ng = node_group()
+    mod = modifier(body)
+    if mod is None:
+        mod = body.modifiers.new(MODIFIER, "NODES")
+    mod.node_group = ng
+    mod[_input_identifier(ng)] = helper
+    mod.show_in_editmode = False
+    idx = list(body.modifiers).index(mod)
+    if idx != 0:
+        body.modifiers.move(idx, 0)  # before the Armature modifier: offsets are in rest space
+    # the shape-key sink is idle while the nodes sink works
+    key = body.data.shape_keys
+    if key is not None and rp.CORRECTIVE_KEY in key.key_blocks:
+        basis = cio.read_key_coordinates(key.key_blocks[rp.BASIS_KEY])
+        cio.write_key_coordinates(key, key.key_blocks[rp.CORRECTIVE_KEY], basis)
+    body.update_tag()
+    return True
+
+
+def write_nodes(helper, flat: np.ndarray) -> None:
+    helper.data.attributes[ATTRIBUTE].data.foreach_set("vector", flat)
+    helper.data.update_tag()
+
+
+def read_nodes(helper) -> np.ndarray:
+    V = len(helper.data.vertices)
+    out = np.empty(V * 3, dtype=np.float32)
+    helper.data.attributes[ATTRIBUTE].data.foreach_get("vector", out)
+    return out.reshape(-1, 3)
+
+
+def remove(rig) -> None:
+    """Delete a character's helper object and modifier (e.g. before rebuilding)."""
+    from ..rig import character
+
+    body = character.body_of(rig)
+    if body is not None and modifier(body) is not None:
+        body.modifiers.remove(modifier(body))
+    helper = rig.atlas.corrective_helper
+    if helper is not None and helper.parent == rig:
+        me = helper.data
+        bpy.data.objects.remove(helper)
+        if me is not None and me.users == 0:
+            bpy.data.meshes.remove(me)
+    rig.atlas.corrective_helper = None
