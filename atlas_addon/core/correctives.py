@@ -87,6 +87,9 @@ class CorrectiveNetwork:
             woff += c * n * 3
             joint = -1 if group_joints is None else int(group_joints[g])
             self.groups.append(CorrectiveGroup(inputs, w1, bias[h0:h1].copy(), verts, w2, joint))
+        # flat first layer for the batched full evaluation
+        self._l1_rows, self._l1_cols, self._l1_vals, self._bias = rows, cols, vals, bias
+        self._buckets = self._make_buckets()
         # input position -> groups reading it
         self.groups_of_input: list[list[int]] = [[] for _ in range(self.feature_joints.size)]
         for g, grp in enumerate(self.groups):
@@ -94,6 +97,53 @@ class CorrectiveNetwork:
                 self.groups_of_input[int(i)].append(g)
         self.active_vertices = (np.unique(np.concatenate([g.vertices for g in self.groups]))
                                 if self.groups else np.zeros(0, dtype=np.int64))
+
+    def _make_buckets(self):
+        """Groups batched by vertex count (padded to the bucket's largest), so a full evaluation is
+        a handful of batched products instead of one small product per group."""
+        V, H = self.num_vertices, self.num_hidden
+        order = sorted(range(len(self.groups)), key=lambda g: self.groups[g].vertices.size)
+        buckets = []
+        i = 0
+        while i < len(order):
+            n0 = max(self.groups[order[i]].vertices.size, 1)
+            j = i
+            while j < len(order) and self.groups[order[j]].vertices.size <= 2 * n0:
+                j += 1
+            ids = order[i:j]
+            n = max(self.groups[g].vertices.size for g in ids)
+            c = max(self.groups[g].w2.shape[0] for g in ids)
+            hid = np.full((len(ids), c), H, dtype=np.int64)  # H = a padding slot that is always 0
+            out = np.full((len(ids), 3 * n), 3 * V, dtype=np.int64)  # 3V = a padding output slot
+            w2 = np.zeros((len(ids), c, 3 * n), dtype=np.float32)
+            for k, g in enumerate(ids):
+                grp = self.groups[g]
+                cg, ng = grp.w2.shape[0], grp.vertices.size
+                hid[k, :cg] = self._hidden_start(g) + np.arange(cg)
+                out[k, :3 * ng] = (3 * grp.vertices[:, None] + np.arange(3)).reshape(-1)
+                w2[k, :cg, :3 * ng] = grp.w2
+            buckets.append((hid, out.reshape(-1), w2))
+            i = j
+        return buckets
+
+    def _hidden_start(self, g: int) -> int:
+        return int(sum(self.groups[k].w2.shape[0] for k in range(g)))
+
+    def hidden_all(self, feats: np.ndarray) -> np.ndarray:
+        """All hidden activations (H,) from features (F, 6) in one sparse pass."""
+        f = np.asarray(feats, dtype=np.float64).reshape(-1)
+        pre = np.bincount(self._l1_rows, weights=self._l1_vals * f[self._l1_cols], minlength=self.num_hidden)
+        return np.maximum(pre + self._bias, 0.0)
+
+    def offsets_from_hidden(self, h: np.ndarray) -> np.ndarray:
+        """(V, 3) float64 offsets from all hidden activations (H,) (batched second layer)."""
+        V = self.num_vertices
+        hp = np.append(h, 0.0).astype(np.float32)
+        flat = np.zeros(3 * V + 1, dtype=np.float64)
+        for hid, out, w2 in self._buckets:
+            contrib = np.einsum("gu,gun->gn", hp[hid], w2)
+            flat += np.bincount(out, weights=contrib.reshape(-1), minlength=3 * V + 1)
+        return flat[:3 * V].reshape(V, 3)
 
     # ------------------------------------------------------------------
     @classmethod
@@ -139,6 +189,12 @@ class CorrectiveNetwork:
 
     def evaluate(self, pose: np.ndarray) -> np.ndarray:
         """Full evaluation: ``(J, 3)`` pose -> ``(V, 3)`` float64 rest-space offsets."""
+        if not self.groups:
+            return np.zeros((self.num_vertices, 3), dtype=np.float64)
+        return self.offsets_from_hidden(self.hidden_all(self.features(pose)))
+
+    def evaluate_per_group(self, pose: np.ndarray) -> np.ndarray:
+        """Reference evaluation, one group at a time (same result as :meth:`evaluate`)."""
         feats = self.features(pose)
         delta = np.zeros((self.num_vertices, 3), dtype=np.float64)
         for g, grp in enumerate(self.groups):
@@ -200,6 +256,17 @@ class CorrectiveState:
             return False
         self.features[changed_inputs] = feats[changed_inputs]
         groups = sorted({g for i in changed_inputs for g in net.groups_of_input[int(i)]})
+        if len(groups) > max(8, len(net.groups) // 4):  # most groups touched: one batched pass is faster
+            h_all = net.hidden_all(self.features)
+            starts = np.cumsum([0] + [grp.w2.shape[0] for grp in net.groups])
+            new_hidden = [h_all[starts[g]:starts[g + 1]] for g in range(len(net.groups))]
+            changed = any(not np.array_equal(a, b) for a, b in zip(new_hidden, self.hidden))
+            self.last_groups_recomputed = len(groups)
+            if changed:
+                self.hidden = new_hidden
+                self.delta = net.offsets_from_hidden(h_all) if h_all.any() else np.zeros_like(self.delta)
+            self.last_changed = changed
+            return changed
         any_delta = False
         for g in groups:
             h_new = net.group_hidden(g, self.features)

@@ -384,3 +384,20 @@ def test_lod_mapping_and_hand_pca(model):
     m = Model.from_arrays(arrays, model.metadata)
     p = m.apply_hand_pca(Params(), "left", [0.5])
     assert np.allclose(p.pose[8], [0.1, 0.5, 0])
+
+
+def test_batched_evaluation_equals_per_group_and_incremental_batched_path(model):
+    net = model.correctives
+    rng = np.random.default_rng(13)
+    state = net.new_state()
+    for _ in range(6):
+        pose = rng.normal(0, 0.6, (model.num_joints, 3))  # every joint changes: batched path
+        assert np.abs(net.evaluate(pose) - net.evaluate_per_group(pose)).max() < 1e-6
+        state.update(pose)
+        assert state.last_groups_recomputed == net.num_groups
+        assert np.abs(state.delta - net.evaluate(pose)).max() < 1e-6
+        pose[3] += 0.1  # then a single joint: per-group path on top of the batched state
+        state.update(pose)
+        assert np.abs(state.delta - net.evaluate(pose)).max() < 1e-6
+    state.update(np.zeros((model.num_joints, 3)))
+    assert np.all(state.delta == 0.0)
