@@ -136,13 +136,21 @@ class CorrectiveNetwork:
         return np.maximum(pre + self._bias, 0.0)
 
     def offsets_from_hidden(self, h: np.ndarray) -> np.ndarray:
-        """(V, 3) float64 offsets from all hidden activations (H,) (batched second layer)."""
+        """(V, 3) float64 offsets from all hidden activations (H,) (batched second layer): one
+        batched product per size bucket, one scatter for all (buckets with no active unit skipped)."""
         V = self.num_vertices
-        hp = np.append(h, 0.0).astype(np.float32)
-        flat = np.zeros(3 * V + 1, dtype=np.float64)
+        hp = np.zeros(self.num_hidden + 1, dtype=np.float32)
+        hp[:-1] = h
+        contribs, outs = [], []
         for hid, out, w2 in self._buckets:
-            contrib = np.einsum("gu,gun->gn", hp[hid], w2)
-            flat += np.bincount(out, weights=contrib.reshape(-1), minlength=3 * V + 1)
+            hb = hp[hid]
+            if not hb.any():
+                continue
+            contribs.append(np.einsum("gu,gun->gn", hb, w2).reshape(-1))
+            outs.append(out)
+        if not contribs:
+            return np.zeros((V, 3))
+        flat = np.bincount(np.concatenate(outs), weights=np.concatenate(contribs), minlength=3 * V + 1)
         return flat[:3 * V].reshape(V, 3)
 
     # ------------------------------------------------------------------

@@ -56,6 +56,8 @@ class _Entry:
         self.dirty = True  # force a write on the next evaluation
         self.nonzero = True  # the key may hold non-zero offsets
         self.fcurves: tuple | None = None  # (signature, [(bone, kind, index, fcurve)])
+        self.predictable: tuple | None = None  # (signature, bool): cached _rig_is_predictable
+        self.modes: tuple[str, ...] | None = None  # cached pose-bone rotation modes
         self.helper_name = ""  # nodes sink in use ("" = shape-key sink)
         self.writes = 0
         self.predicted = 0
@@ -315,6 +317,25 @@ def _rotation_fcurves(rig, e: _Entry):
     return found
 
 
+def _animation_signature(rig) -> tuple:
+    ad = rig.animation_data
+    if ad is None:
+        return (None,)
+    act = ad.action
+    return (act.session_uid if act is not None else None, len(ad.drivers), len(ad.nla_tracks),
+            ad.action_influence, ad.action_blend_type, ad.use_tweak_mode)
+
+
+def _predictable(rig, e: _Entry) -> bool:
+    """Cached :func:`_rig_is_predictable`. A stale answer costs only speed (the verify pass corrects
+    a wrong prediction and then drops this cache), never correctness."""
+    sig = _animation_signature(rig)
+    if e.predictable is None or e.predictable[0] != sig:
+        e.predictable = (sig, _rig_is_predictable(rig))
+        e.modes = None
+    return e.predictable[1]
+
+
 def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None:
     """Host-order local rotations from the rotation channels (f-curves at ``frame`` override)."""
     pbs = rig.pose.bones
@@ -331,7 +352,9 @@ def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None
     if frame is not None:
         for bone, kind, idx, fc in _rotation_fcurves(rig, e):
             (eul, quat, aa)[kind][bone, idx] = fc.evaluate(frame)
-    modes = [pb.rotation_mode for pb in pbs]
+    if e.modes is None or len(e.modes) != n:
+        e.modes = tuple(pb.rotation_mode for pb in pbs)
+    modes = e.modes
     rot = np.empty((n, 3, 3))
     xyz = np.array([m == "XYZ" for m in modes])
     rot[xyz] = euler_xyz_to_matrix(eul[xyz])
@@ -371,7 +394,7 @@ def _predict(scene, depsgraph, frame_change: bool) -> None:
             if not rig.atlas.correctives or rig.atlas.correctives_baked:
                 _apply(rig, e, key, kb, basis_kb, None, False)
                 continue
-            if not _rig_is_predictable(rig):
+            if not _predictable(rig, e):
                 continue
             animated = rig.animation_data is not None and rig.animation_data.action is not None
             if frame_change and not animated:
@@ -411,6 +434,8 @@ def _verify(scene, depsgraph) -> None:
             result = e.live.update_from_host(e.buf, tolerance=_tolerance(e))
             if _apply(rig, e, key, kb, basis_kb, result, e.dirty):
                 e.verified_rewrites += 1
+                e.predictable = None  # the prediction was wrong (or stale): re-check the rig
+                e.modes = None
         except Exception as exc:  # noqa: BLE001 - never raise into Blender
             log_once(log, f"verify:{rig.name}:{type(exc).__name__}",
                      f"ATLAS correctives: evaluation failed for '{rig.name}': {exc}", exc_info=True)
