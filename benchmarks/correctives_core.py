@@ -59,7 +59,7 @@ def bench(label: str, model: Model, repeat: int) -> None:
     print(f"  full evaluate (all joints bent)           {full:8.3f} ms")
     state = net.new_state()
     state.update(poses[0])
-    for name in ("elbow_l", "index2_l", "knee_r", "spine_02"):
+    for name in ("elbow_l", "index_02_l", "knee_r", "spine_02"):
         if name not in model.joint_names:
             continue
         j = model.joint_index(name)

@@ -22,12 +22,16 @@ def test_gradients_match_finite_differences():
         loc = np.sort(rng.choice(U, n, replace=False))
         params.append(GroupParams(W=rng.normal(size=(c, k)), P=rng.normal(size=(n, 3, c)),
                                   A=rng.uniform(-0.3, 1.0, n), loc=loc, vertices=loc.copy()))
-    xs = [rng.normal(size=(B, 12)), rng.normal(size=(B, 6))]
+    # a group whose mask lost every vertex must still work (L1 can empty a mask)
+    params.append(GroupParams(W=rng.normal(size=(c, 6)), P=np.zeros((0, 3, c)), A=np.zeros(0),
+                              loc=np.zeros(0, dtype=np.int64), vertices=np.zeros(0, dtype=np.int64)))
+    xs = [rng.normal(size=(B, 12)), rng.normal(size=(B, 6)), rng.normal(size=(B, 6))]
     target = rng.normal(size=(U, 3, B))
     l1, l2 = 0.05, 0.01
     loss, _, grads = loss_and_grads(params, xs, target, l1, l2)
     eps = 1e-6
-    for g, prm in enumerate(params):
+    assert not grads[2][0].any() and grads[2][1].size == 0
+    for g, prm in enumerate(params[:2]):
         for name, arr, grad in (("W", prm.W, grads[g][0]), ("P", prm.P, grads[g][1]), ("A", prm.A, grads[g][2])):
             flat = arr.reshape(-1)
             for i in rng.choice(flat.size, min(flat.size, 12), replace=False):

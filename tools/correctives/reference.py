@@ -12,9 +12,10 @@
    posed surface is smoothed with the same operator and the detail re-applied in the posed smooth
    frames, ``x_i = S(x)_i + F_i d_i``. Rigidly moving parts are reproduced exactly (smoothing and
    frames commute with rigid motion), so the reference only differs from LBS near joints.
-3. Optional **volume restoration**: the delta-mushed surface near a bending joint shrinks a little
-   (smoothing of a bent tube); each joint region's displacement along the normals is rescaled so
-   the region's enclosed volume matches the rest volume (see :func:`restore_volume`).
+3. **Volume restoration** at limb joints: each bent joint's region is inflated along the normals
+   (smooth bump, capped) so its closed volume matches the rest volume (:func:`restore_volume`).
+   Trunk, neck and head joints are skipped: their regions are open patches of a large surface,
+   not solids, so a fan-closed volume is not meaningful there.
 
 The class caches everything that only depends on the rest surface, so evaluating one pose costs a
 few tens of milliseconds on a 13k-vertex body.
@@ -146,10 +147,11 @@ class ReferenceSettings:
     smooth_step: float = 0.5
     restore_volume: bool = True
     max_inflation: float = 0.3  # largest normal offset of the restoration, x the seam-ring radius
+    volume_limbs_only: bool = True  # restore volume at lateral (limb) joints only
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("method", "smooth_iterations", "smooth_step", "restore_volume",
-                                              "max_inflation")}
+                                              "max_inflation", "volume_limbs_only")}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ReferenceSettings":
@@ -223,15 +225,18 @@ class ReferenceDeformer:
 
     # ------------------------------------------------------------------ volume restoration
     def _volume_regions(self) -> list["VolumeRegion"]:
-        from .regions import default_excluded_joints, dense_skin, joint_region, subtree
+        from .regions import default_excluded_joints, dense_skin, joint_region, side_of_joints, subtree
 
         m = self.model
         dense = dense_skin(m)
         excl = set(default_excluded_joints(m))
+        side = side_of_joints(m)
         out = []
         for j in range(m.num_joints):
             if j in excl or dense[:, subtree(m.joint_parents, j)].sum() == 0:
                 continue
+            if self.settings.volume_limbs_only and side[j] == 0 and (side != 0).any():
+                continue  # trunk/neck/head patches are not solids: their fan-closed volume is meaningless
             reg = joint_region(m, self.adj, self.rest, dense, j, [j])
             ring_r = float(np.linalg.norm(self.rest[reg.ring] - m.rest.translations[j], axis=1).mean())
             r = float(np.clip(1.5 * ring_r, 0.02, 0.12))

@@ -204,8 +204,8 @@ def loss_and_grads(params: list[GroupParams], xs: list[np.ndarray], target: np.n
         h = np.maximum(z, 0.0)
         m = np.maximum(prm.A, 0.0)
         q = prm.P * m[:, None, None]  # (n, 3, c)
-        n = q.shape[0]
-        pred[prm.loc] += (q.reshape(3 * n, -1) @ h.T).reshape(n, 3, B)
+        n, c = q.shape[0], q.shape[2]  # n may reach 0 when L1 empties a mask
+        pred[prm.loc] += (q.reshape(3 * n, c) @ h.T).reshape(n, 3, B)
         cache.append((z, h, m, q))
     r = pred - target
     norm = 1.0 / (B * U)
@@ -218,15 +218,15 @@ def loss_and_grads(params: list[GroupParams], xs: list[np.ndarray], target: np.n
     r *= 2.0 * norm
     grads = []
     for prm, x, (z, h, m, q) in zip(params, xs, cache):
-        n = q.shape[0]
+        n, c = q.shape[0], q.shape[2]
         gl = r[prm.loc].reshape(3 * n, B)
-        dq = (gl @ h).reshape(n, 3, -1)  # (n, 3, c)
+        dq = (gl @ h).reshape(n, 3, c)  # (n, 3, c)
         dP = dq * m[:, None, None]
         if l2:
             dP += (2.0 * l2 / U) * prm.P
         dm = np.einsum("nkc,nkc->n", dq, prm.P)
         dA = np.where(prm.A > 0, dm + l1 / U, 0.0)
-        dh = gl.T @ q.reshape(3 * n, -1)  # (B, c)
+        dh = gl.T @ q.reshape(3 * n, c)  # (B, c)
         dz = dh * (z > 0)
         grads.append((dz.T @ x, dP, dA))
     return loss, data, grads
