@@ -11,7 +11,7 @@ from tools.correctives.reference import ReferenceDeformer, ReferenceSettings
 from tools.correctives.regions import dense_skin, side_of_joints
 from tools.correctives.training import CM, GroupParams, TrainSettings, loss_and_grads
 
-SMALL = TrainSettings(num_train=240, num_holdout=40, steps=300, batch=32, hidden=8, seed=3)
+SMALL = TrainSettings(num_train=320, num_holdout=40, steps=450, batch=32, hidden=8, seed=3)
 
 
 def test_gradients_match_finite_differences():

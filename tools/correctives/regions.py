@@ -113,14 +113,19 @@ class JointRegion:
 
 
 def joint_region(model: Model, adj: Adjacency, rest: np.ndarray, dense: np.ndarray, j: int, inputs: list[int],
-                 seam_threshold: float = 0.02, ring_band: float = 0.2) -> JointRegion:
+                 seam_threshold: float = 0.02, ring_band: float = 0.2, midplane_margin: float = 0.02,
+                 border_taper: float = 0.03) -> JointRegion:
     """Segment, seam ring, geodesic distance and initial mask of joint j.
 
     ``seg(j)`` = vertices dominated by j, its parent or its same-side children (a centre joint
     only takes its centre children: lateral children have their own groups) plus the blend zone
     ``seam_threshold < s_v(j) < 1 - seam_threshold``. A lateral joint loses the vertices dominated
-    by joints of the other side and those across the mid-plane (x = 0); a centre joint keeps only
-    vertices dominated by centre joints.
+    by joints of the other side and those more than ``midplane_margin`` across the mid-plane
+    (x = 0); a centre joint keeps only vertices dominated by centre joints.
+
+    The initial mask is ``(1 - d_ring / max d_ring)`` times a taper ``min(1, d_border /
+    border_taper)`` (geodesic distance to the segment's border), so a trained correction fades out
+    before the segment ends instead of stopping at a visible seam.
     """
     parents = model.joint_parents
     ch = children_of(parents)
@@ -132,7 +137,7 @@ def joint_region(model: Model, adj: Adjacency, rest: np.ndarray, dense: np.ndarr
     s = subtree_weights(model, dense, j)
     seg = np.isin(dominant, near) | ((s > seam_threshold) & (s < 1.0 - seam_threshold))
     if side[j] != 0:  # lateral joint: nothing of the other side, nothing across the mid-plane
-        seg &= (side[dominant] != -side[j]) & (side[j] * rest[:, 0] >= 0.0)
+        seg &= (side[dominant] != -side[j]) & (side[j] * rest[:, 0] >= -midplane_margin)
     else:  # centre joint: centre parts only (lateral children correct their own junction)
         seg &= side[dominant] == 0
     dev = np.abs(s - 0.5)
@@ -144,5 +149,12 @@ def joint_region(model: Model, adj: Adjacency, rest: np.ndarray, dense: np.ndarr
     finite = np.isfinite(geo)
     dmax = geo[finite].max() if finite.any() else 1.0
     a = np.where(finite, 1.0 - geo / max(dmax, 1e-12), 0.0)
+    if border_taper > 0:
+        outside_nbr = np.zeros(seg.size, dtype=bool)
+        np.logical_or.at(outside_nbr, adj.src, ~seg[adj.nbr])
+        border = np.nonzero(seg & outside_nbr)[0]
+        if border.size:
+            db = geodesic_distance(rest, adj, border, allowed=seg, limit=border_taper)
+            a *= np.clip(np.where(np.isfinite(db), db, border_taper) / border_taper, 0.0, 1.0)
     verts = np.nonzero(a > 0)[0]
     return JointRegion(j, inputs, cand, seg, geo, verts, a[verts])
