@@ -45,6 +45,27 @@ def summary_metrics(m: dict) -> dict:
     }
 
 
+def update_provenance_sidecar(out: Path, meta: dict) -> None:
+    """Keep ``<out>.provenance.json`` (written by the body build) true after adding correctives:
+    the file hash/size and a summary of how the corrective block was made."""
+    import hashlib
+
+    side = out.with_suffix(".provenance.json")
+    if not side.is_file():
+        return
+    prov = json.loads(side.read_text(encoding="utf-8"))
+    prov["sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
+    prov["size_bytes"] = out.stat().st_size
+    c = meta.get("correctives", {})
+    prov["correctives"] = {k: c[k] for k in ("generator", "date", "model_hash", "data_hash", "num_groups",
+                                             "num_hidden", "num_group_vertices", "reference", "total_seconds")
+                           if k in c}
+    prov["correctives"]["note"] = ("Pose correctives trained by tools/train_correctives.py from the model's own "
+                                   "geometry (no third-party data); see docs/correctives.md.")
+    side.write_text(json.dumps(prov, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    print(f"[correctives] updated {side.name}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     src = ap.add_mutually_exclusive_group(required=True)
@@ -99,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
           f"max {worst:.2e} m; rest pose max |Δ| = {np.abs(rest).max():.1e}")
     if a.metrics_json:
         a.metrics_json.write_text(json.dumps(metrics, indent=1, default=float))
+    update_provenance_sidecar(a.out, meta)
     if worst > 1e-6 or np.abs(rest).max() != 0.0:
         print("[correctives] ERROR: parity check failed", file=sys.stderr)
         return 1

@@ -351,3 +351,18 @@ def test_docs_name_every_joint_and_attribute(model):
         assert f"`{name}`" in text, name
     assert (REPO / "docs" / "images" / "default_contact_sheet.png").is_file()
     assert (REPO / "docs" / "images" / "default_components.png").is_file()
+
+
+def test_provenance_sidecar_describes_the_committed_file():
+    """The .provenance.json next to the model must match the committed bytes (kept true by the
+    build and by tools/train_correctives.py)."""
+    import hashlib
+
+    path = default_model_path()
+    side = json.loads(path.with_suffix(".provenance.json").read_text())
+    assert side["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert side["size_bytes"] == path.stat().st_size
+    from atlas_addon.core import load_model
+
+    if load_model().has_correctives:
+        assert side["correctives"]["generator"] == "tools/train_correctives.py"
