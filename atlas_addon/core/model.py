@@ -122,7 +122,7 @@ class Model:
             self.keypoint_regressor = kp
             used = np.nonzero(np.any(kp[:, :self.num_vertices] != 0, axis=0))[0]
             self._kp_vertex_cols = used
-            self._kp_vertex_weights = kp[:, used]
+            self._kp_vertex_weights = np.ascontiguousarray(kp[:, used], dtype=np.float32)
             self._kp_joint_weights = kp[:, self.num_vertices:]
         else:
             self.keypoint_regressor = None
@@ -352,8 +352,8 @@ class Model:
     def regress_keypoints(self, vertices: np.ndarray, joint_positions: np.ndarray) -> np.ndarray | None:
         if self.keypoint_regressor is None:
             return None
-        return (self._kp_vertex_weights @ np.asarray(vertices, dtype=np.float64)[self._kp_vertex_cols]
-                + self._kp_joint_weights @ joint_positions)
+        gathered = np.take(np.asarray(vertices, dtype=np.float32), self._kp_vertex_cols, axis=0)
+        return (self._kp_vertex_weights @ gathered).astype(np.float64) + self._kp_joint_weights @ joint_positions
 
     def forward(self, params: Params | None = None, correctives: bool = True) -> Output:
         """Evaluate the posed, shaped body. ``correctives=False`` skips the pose correctives."""
