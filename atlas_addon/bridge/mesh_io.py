@@ -14,7 +14,7 @@ import numpy as np
 
 __all__ = [
     "create_mesh", "add_shape_keys", "write_shape_key_coordinates", "read_shape_key_coordinates",
-    "set_vertex_groups", "read_vertex_weights", "evaluated_vertices", "write_key_values", "read_key_values",
+    "set_vertex_groups", "evaluated_vertices", "write_key_values", "read_key_values",
 ]
 
 
@@ -128,17 +128,6 @@ def set_vertex_groups(obj: bpy.types.Object, names, weights) -> None:
         wl = w.tolist()
         for s, e in zip(starts.tolist(), ends.tolist()):
             group.add(vl[s:e], wl[s], "REPLACE")
-
-
-def read_vertex_weights(obj: bpy.types.Object) -> np.ndarray:
-    """Dense (V, G) float32 weights (slow path; for tests and diagnostics only)."""
-    me = obj.data
-    G = len(obj.vertex_groups)
-    out = np.zeros((len(me.vertices), G), dtype=np.float32)
-    for v in me.vertices:
-        for g in v.groups:
-            out[v.index, g.group] = g.weight
-    return out
 
 
 def evaluated_vertices(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, world: bool = True) -> np.ndarray:

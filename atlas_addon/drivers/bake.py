@@ -16,6 +16,7 @@ from typing import Iterator
 import bpy
 import numpy as np
 
+from ..bridge import anim_io
 from ..bridge import corrective_io as cio
 from ..core import rigplan as rp
 from ..core.errors import AtlasError
@@ -65,13 +66,10 @@ def clear_baked(rig) -> int:
     removed = 0
     if body is not None and body.data.shape_keys is not None:
         key = body.data.shape_keys
-        ad = key.animation_data
-        if ad is not None and ad.action is not None:
-            bag = _channelbag(ad)
-            owner = bag.fcurves if bag is not None else getattr(ad.action, "fcurves", None)
-            for fc in list(evaluator._fcurves(ad)):
-                if fc.data_path.startswith(f'key_blocks["{BAKE_PREFIX}') and owner is not None:
-                    owner.remove(fc)
+        fcs = anim_io.fcurves(key.animation_data)
+        if fcs is not None:
+            for fc in [fc for fc in fcs if fc.data_path.startswith(f'key_blocks["{BAKE_PREFIX}')]:
+                fcs.remove(fc)
         for kb in baked_keys(rig):
             body.shape_key_remove(kb)
             removed += 1
@@ -79,16 +77,6 @@ def clear_baked(rig) -> int:
     rig.atlas.correctives_baked = False
     evaluator.mark_dirty()
     return removed
-
-
-def _channelbag(ad):
-    try:
-        from bpy_extras import anim_utils
-
-        getter = getattr(anim_utils, "animdata_get_channelbag_for_assigned_slot", None)
-        return getter(ad) if getter is not None else None
-    except Exception:  # noqa: BLE001
-        return None
 
 
 def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[tuple[float, BakeResult]]:
@@ -164,9 +152,7 @@ def _keyframe(key, assignments, frames) -> None:
             kb.value = marks[f]
             kb.keyframe_insert("value", frame=f)
         kb.value = 0.0
-    ad = key.animation_data
-    if ad is not None:
-        for fc in evaluator._fcurves(ad):
+    for fc in anim_io.fcurves(key.animation_data) or ():
             if fc.data_path.startswith(f'key_blocks["{BAKE_PREFIX}'):
                 for kp in fc.keyframe_points:
                     kp.interpolation = "LINEAR"

@@ -27,6 +27,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from ..bridge import anim_io
 from ..bridge import corrective_io as cio
 from ..core import rigplan as rp
 from ..core.live import LiveCorrectives
@@ -109,22 +110,14 @@ def _scene_rigs(scene) -> list:
     return out
 
 
-def _body(rig):
-    body = rig.atlas.body
-    if body is not None and body.type == "MESH" and body.parent == rig:
-        return body
-    for child in rig.children:
-        if child.type == "MESH" and child.atlas.role == "BODY":
-            return child
-    return None
-
-
 def _entry(rig):
     """(entry, body, key, corrective key block) of an active character, or None."""
     a = rig.atlas
     if not a.has_correctives:
         return None
-    body = _body(rig)
+    from ..rig import character
+
+    body = character.body_of(rig)
     if body is None or body.data.shape_keys is None:
         return None
     key = body.data.shape_keys
@@ -136,8 +129,6 @@ def _entry(rig):
     e = STATE.entries.get(uid)
     if (e is None or e.mesh_name != body.data.name or len(rig.pose.bones) != len(e.names)
             or len(cio.key_points(kb)) != e.num_vertices):
-        from ..rig import character
-
         model = character.model_for(rig)
         if model.correctives is None or model.num_vertices != len(cio.key_points(kb)):
             return None
@@ -276,27 +267,11 @@ def _rig_is_predictable(rig) -> bool:
     return True
 
 
-def _fcurves(ad):
-    """F-curves of the action assigned to ``ad`` (slotted actions in 4.4+, legacy before)."""
-    if ad.action is None:
-        return ()
-    try:
-        from bpy_extras import anim_utils
-
-        getter = getattr(anim_utils, "animdata_get_channelbag_for_assigned_slot", None)
-        if getter is not None:
-            bag = getter(ad)
-            return bag.fcurves if bag is not None else ()
-    except Exception:  # noqa: BLE001 - unknown API shape: no prediction
-        return ()
-    return getattr(ad.action, "fcurves", ())
-
-
 def _rotation_fcurves(rig, e: _Entry):
     ad = rig.animation_data
     if ad is None or ad.action is None:
         return []
-    fcs = _fcurves(ad)
+    fcs = anim_io.fcurves(ad) or ()
     sig = (ad.action.session_uid, len(fcs))
     if e.fcurves is not None and e.fcurves[0] == sig:
         return e.fcurves[1]

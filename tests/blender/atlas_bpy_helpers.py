@@ -17,3 +17,14 @@ def random_params(model, rng, pose_scale=0.4) -> Params:
         global_rotation=rng.normal(0, 0.6, 3),
         global_translation=rng.normal(0, 1.0, 3),
     )
+
+
+def read_vertex_weights(obj) -> np.ndarray:
+    """Dense (V, G) float32 deform weights (per-vertex loop: Blender has no bulk access to vertex
+    group weights; test-only, never in the add-on)."""
+    me = obj.data
+    out = np.zeros((len(me.vertices), len(obj.vertex_groups)), dtype=np.float32)
+    for v in me.vertices:
+        for g in v.groups:
+            out[v.index, g.group] = g.weight
+    return out

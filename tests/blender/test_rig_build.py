@@ -63,7 +63,9 @@ def test_body_mesh(model_path, model):
 def test_vertex_groups_are_the_skin_weights(model_path, model):
     _, body = _build(model_path)
     assert [g.name for g in body.vertex_groups] == model.joint_names
-    w = mesh_io.read_vertex_weights(body)
+    from atlas_bpy_helpers import read_vertex_weights
+
+    w = read_vertex_weights(body)
     np.testing.assert_allclose(w, model.dense_skin_weights, atol=1e-7)
 
 
