@@ -57,6 +57,12 @@ class ATLAS_PG_ui_group(bpy.types.PropertyGroup):
     expanded: BoolProperty(name="Expanded", default=False)
 
 
+def _on_corrective_target(self, context):
+    from .drivers import evaluator
+
+    evaluator.set_target(self.id_data, self.corrective_target)
+
+
 def _on_correctives(self, context):
     from .rig import character
 
@@ -84,6 +90,13 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
                               description="Apply the model's pose-corrective shapes")
     has_correctives: BoolProperty(name="Has Correctives", default=False,
                                   description="The model ships pose correctives")
+    corrective_target: EnumProperty(
+        name="Corrective Target", default="NODES", update=_on_corrective_target,
+        items=[("NODES", "Geometry Nodes", "Fast: offsets in a hidden helper mesh, added by the body's first "
+                                           "modifier (+0.1 ms per update)"),
+               ("SHAPE_KEY", "Shape Key", "Rewrite the body's ATLAS_corrective shape key (Blender re-copies every "
+                                          "shape key on each update: slower, but visible to tools that read keys)")],
+        description="Where the live pose correctives are written")
     corrective_helper: PointerProperty(type=bpy.types.Object, name="Corrective Helper",
                                        description="Hidden mesh holding the live corrective offsets "
                                                    "(read by the body's Geometry Nodes modifier)")

@@ -115,6 +115,7 @@ def ensure(rig) -> bool:
     if body is None or not rig.atlas.has_correctives:
         return False
     if helper_of(rig, body) is not None:
+        zero_shape_key(body)
         return True
     V = len(body.data.vertices)
     helper = rig.atlas.corrective_helper
@@ -147,13 +148,16 @@ def ensure(rig) -> bool:
     idx = list(body.modifiers).index(mod)
     if idx != 0:
         body.modifiers.move(idx, 0)  # before the Armature modifier: offsets are in rest space
-    # the shape-key sink is idle while the nodes sink works
-    key = body.data.shape_keys
-    if key is not None and rp.CORRECTIVE_KEY in key.key_blocks:
-        basis = cio.read_key_coordinates(key.key_blocks[rp.BASIS_KEY])
-        cio.write_key_coordinates(key, key.key_blocks[rp.CORRECTIVE_KEY], basis)
+    zero_shape_key(body)  # the shape-key sink is idle while the nodes sink works
     body.update_tag()
     return True
+
+
+def zero_shape_key(body) -> None:
+    key = body.data.shape_keys
+    if key is not None and rp.CORRECTIVE_KEY in key.key_blocks and rp.BASIS_KEY in key.key_blocks:
+        basis = cio.read_key_coordinates(key.key_blocks[rp.BASIS_KEY])
+        cio.write_key_coordinates(key, key.key_blocks[rp.CORRECTIVE_KEY], basis)
 
 
 def write_nodes(helper, flat: np.ndarray) -> None:

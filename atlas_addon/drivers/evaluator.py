@@ -152,6 +152,9 @@ def _resolve_sink(rig, body, e) -> None:
     """Pick the nodes sink if the character owns a valid helper, else the shape-key sink. A body whose
     modifier points at another character's helper (a Shift+D copy) is disconnected from it and
     queued for repair, so it never shows someone else's correctives."""
+    if rig.atlas.corrective_target == "SHAPE_KEY":
+        e.helper_name = ""
+        return
     helper = sink.helper_of(rig, body)
     e.helper_name = helper.name if helper is not None else ""
     if helper is None:
@@ -187,6 +190,24 @@ def _schedule_repair(rig_name: str) -> None:
         return None
 
     bpy.app.timers.register(run, first_interval=0.0)
+
+
+def set_target(rig, target: str) -> None:
+    """Switch a character between the nodes sink and the shape-key sink (called from the property
+    update, outside the handlers): the sink being left is zeroed, the next update writes the other."""
+    from ..rig import character
+
+    body = character.body_of(rig)
+    if body is None:
+        return
+    if target == "NODES":
+        sink.ensure(rig)  # also zeroes the corrective shape key
+    else:
+        helper = sink.helper_of(rig, body)
+        if helper is not None:
+            sink.write_nodes(helper, np.zeros(len(helper.data.vertices) * 3, dtype=np.float32))
+    STATE.entries.pop(rig.session_uid, None)
+    rig.update_tag()
 
 
 def repair(rig) -> bool:

@@ -257,6 +257,9 @@ class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
             row = box.row()
             row.enabled = not a.correctives_baked
             row.prop(a, "correctives", text="Live Pose Correctives")
+            sub = box.row()
+            sub.enabled = a.correctives and not a.correctives_baked
+            sub.prop(a, "corrective_target", text="Target")
             row = box.row(align=True)
             row.operator("atlas.bake_correctives", text="Bake Range", icon="REC")
             if a.correctives_baked:

@@ -320,3 +320,48 @@ def test_fast_nodes_sink_by_default_and_duplicates_repair(corr_model_path, model
     assert evaluator.sink_kind(rig) == "SHAPE_KEY"
     np.testing.assert_allclose(api.evaluated_vertices(rig),
                                model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+
+
+def test_shape_key_target_gives_the_same_result(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    rig.atlas.corrective_target = "SHAPE_KEY"
+    for _ in range(5):
+        api.set_params(rig, random_params(model, rng, pose_scale=0.5))
+        _update()
+        assert evaluator.sink_kind(rig) == "SHAPE_KEY"
+        np.testing.assert_allclose(api.evaluated_vertices(rig),
+                                   model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    helper = rig.atlas.corrective_helper
+    assert np.all(corrective_sink_read(helper) == 0.0)  # the idle sink holds nothing
+    rig.atlas.corrective_target = "NODES"
+    rig.pose.bones[9].rotation_euler.z += 0.2
+    _update()
+    assert evaluator.sink_kind(rig) == "NODES"
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+
+
+def corrective_sink_read(helper):
+    from atlas_addon.drivers import corrective_sink
+
+    return corrective_sink.read_nodes(helper)
+
+
+def test_undo_restores_pose_and_correctives(corr_model_path, model, rng):
+    rig = api.create_human(bpy.context, model=corr_model_path, name="U")
+    api.set_params(rig, random_params(model, rng))
+    _update()
+    bpy.ops.ed.undo_push(message="pose A")
+    want = model.forward(api.get_params(rig), correctives=True).vertices
+    rig.pose.bones[7].rotation_euler.x += 0.7
+    _update()
+    bpy.ops.ed.undo_push(message="pose B")
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    rig = bpy.data.objects["U"]
+    _update()
+    np.testing.assert_allclose(api.evaluated_vertices(rig), want, atol=TOL)
+    assert bpy.ops.ed.redo() == {"FINISHED"}
+    rig = bpy.data.objects["U"]
+    _update()
+    np.testing.assert_allclose(api.evaluated_vertices(rig),
+                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
