@@ -121,8 +121,10 @@ def _preset_items(self, context):
     items = _PRESET_ITEMS.get(path)
     if items is None:
         names = character.preset_names_for(path)
-        items = [("NONE", "Mean Body", "The model's mean body (all parameters zero)")]
-        items += [(n, n.replace("_", " ").title(), f"Preset '{n}'") for n in names]
+        # the model's first preset comes first (the enum default): a realistic body, not the
+        # androgynous mean; the mean body stays available
+        items = [(n, n.replace("_", " ").title(), f"Preset '{n}'") for n in names]
+        items.append(("NONE", "Mean Body", "The model's mean body (all parameters zero)"))
         _PRESET_ITEMS[path] = items  # keep a reference: Blender requires it for dynamic enums
     return items
 
