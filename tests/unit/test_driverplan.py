@@ -211,17 +211,6 @@ def test_format_linear_and_evaluate():
 
 
 # ---------------------------------------------------------------------- on every model (default body too)
-@pytest.fixture(scope="module", params=["test_model", "default_body"])
-def any_model(request):
-    if request.param == "default_body":
-        from atlas_addon.core.model import default_model_path, load_model
-
-        if not default_model_path().is_file():
-            pytest.skip("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz not built")
-        return load_model()
-    return make_test_model()
-
-
 def test_plan_on_every_model(any_model):
     m = any_model
     plan = dp.plan_drivers(m)

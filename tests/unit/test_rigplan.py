@@ -222,17 +222,6 @@ def test_demo_pose_and_unknown_kind(model):
         rp.pose_preset(model, None, "SIT")
 
 
-@pytest.fixture(scope="module", params=["test_model", "default_body"])
-def any_model(request):
-    if request.param == "default_body":
-        from atlas_addon.core.model import default_model_path, load_model
-
-        if not default_model_path().is_file():
-            pytest.skip("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz not built")
-        return load_model()
-    return make_test_model()
-
-
 def test_plan_and_poses_on_every_model(any_model):
     m = any_model
     plan = rp.plan_rig(m)
