@@ -29,11 +29,29 @@ from .core.measure import Measurements, measure
 from .rig import builder, character
 
 __all__ = [
-    "create_human", "set_params", "get_params", "evaluated_vertices", "evaluated_joint_matrices",
-    "sample", "randomize", "apply_preset", "presets", "pose_preset", "measurements", "model_of", "body_of",
-    "find_characters", "rebuild_drivers", "reset_params", "AtlasError",
-    "set_correctives_enabled", "correctives_enabled", "corrective_offsets", "bake_correctives", "clear_baked_correctives",
+    "AtlasError",
+    "apply_preset",
+    "bake_correctives",
+    "body_of",
+    "clear_baked_correctives",
+    "corrective_offsets",
+    "correctives_enabled",
+    "create_human",
+    "evaluated_joint_matrices",
+    "evaluated_vertices",
+    "find_characters",
+    "get_params",
+    "measurements",
+    "model_of",
+    "pose_preset",
+    "presets",
+    "randomize",
+    "rebuild_drivers",
     "repair_correctives",
+    "reset_params",
+    "sample",
+    "set_correctives_enabled",
+    "set_params",
 ]
 
 
@@ -54,8 +72,10 @@ def _resolve(model) -> tuple[Model, str]:
             return character.resolve_model(""), ""
     if isinstance(model, Model):
         if model.path is None:
-            raise AtlasModelError("a Model built in memory cannot be stored on a character: save it to an .npz "
-                                  "file (Model.save) and pass the path, or pass a Model loaded from a file")
+            raise AtlasModelError(
+                "a Model built in memory cannot be stored on a character: save it to an .npz "
+                "file (Model.save) and pass the path, or pass a Model loaded from a file"
+            )
         path = str(Path(model.path).resolve())
         return model, "" if path == str(default_model_path().resolve()) else path
     path = str(model)
@@ -73,9 +93,16 @@ def _rig(obj):
     return rig
 
 
-def create_human(context_or_scene=None, preset: str | None = None, model=None, seed: int | None = None,
-                 name: str = "ATLAS", collection=None, params: Params | None = None,
-                 report: builder.BuildReport | None = None):
+def create_human(
+    context_or_scene=None,
+    preset: str | None = None,
+    model=None,
+    seed: int | None = None,
+    name: str = "ATLAS",
+    collection=None,
+    params: Params | None = None,
+    report: builder.BuildReport | None = None,
+):
     """Create a character and return its armature object.
 
     preset : a name from ``Model.presets`` (None = the mean body)
@@ -93,8 +120,9 @@ def create_human(context_or_scene=None, preset: str | None = None, model=None, s
         if preset not in table:
             raise ParamsError(f"model '{m.name}' has no preset {preset!r} (presets: {', '.join(table) or 'none'})")
         p = table[preset]
-    rig = builder.build_character(context, m, path, name=name, params=p, collection=collection, scene=scene,
-                                  report=report)
+    rig = builder.build_character(
+        context, m, path, name=name, params=p, collection=collection, scene=scene, report=report
+    )
     if preset and params is None and seed is None:
         rig.atlas.preset = preset
     if seed is not None:
@@ -273,4 +301,3 @@ def clear_baked_correctives(armature) -> int:
     from .drivers import bake
 
     return bake.clear_baked(_rig(armature))
-

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Iterator
 
-__all__ = ["get_logger", "ReportBuffer", "capture_reports", "log_once", "reset_log_once"]
+__all__ = ["ReportBuffer", "capture_reports", "get_logger", "log_once", "reset_log_once"]
 
 _ROOT = "atlas"
 
@@ -33,7 +33,9 @@ class ReportBuffer(logging.Handler):
         self.records: list[tuple[str, str]] = []
 
     def emit(self, record: logging.LogRecord) -> None:
-        kind = "ERROR" if record.levelno >= logging.ERROR else "WARNING" if record.levelno >= logging.WARNING else "INFO"
+        kind = (
+            "ERROR" if record.levelno >= logging.ERROR else "WARNING" if record.levelno >= logging.WARNING else "INFO"
+        )
         self.records.append((kind, record.getMessage()))
 
 
@@ -52,7 +54,9 @@ _ONCE: set[tuple[str, str]] = set()
 _ONCE_LOCK = threading.Lock()
 
 
-def log_once(logger: logging.Logger, key: str, message: str, level: int = logging.ERROR, exc_info: bool = False) -> bool:
+def log_once(
+    logger: logging.Logger, key: str, message: str, level: int = logging.ERROR, exc_info: bool = False
+) -> bool:
     """Log ``message`` only the first time ``key`` is seen for this logger. Returns True if logged."""
     k = (logger.name, key)
     with _ONCE_LOCK:

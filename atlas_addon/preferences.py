@@ -17,12 +17,22 @@ class ATLAS_AP_preferences(bpy.types.AddonPreferences):
     bl_idname = "atlas_addon"  # replaced by root_package() in registration.register()
 
     default_model_path: StringProperty(
-        name="Default Model File", subtype="FILE_PATH",
-        description="ATLAS model file used when a character names none (empty = the built-in body)")
-    shape_sliders: IntProperty(name="Body Sliders Shown", default=10, min=1, max=200,
-                               description="Surface shape sliders shown before 'Show All'")
-    show_debug: BoolProperty(name="Developer Extras", default=False,
-                             description="Show fingerprints, driver counts and rebuild tools in the panel")
+        name="Default Model File",
+        subtype="FILE_PATH",
+        description="ATLAS model file used when a character names none (empty = the built-in body)",
+    )
+    shape_sliders: IntProperty(
+        name="Body Sliders Shown",
+        default=10,
+        min=1,
+        max=200,
+        description="Surface shape sliders shown before 'Show All'",
+    )
+    show_debug: BoolProperty(
+        name="Developer Extras",
+        default=False,
+        description="Show fingerprints, driver counts and rebuild tools in the panel",
+    )
 
     def draw(self, context):
         layout = self.layout

@@ -11,8 +11,15 @@ Creation settings of the Create panel live on the scene (``Scene.atlas``), never
 """
 
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
-                       PointerProperty, StringProperty)
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from .core import rigplan as _rp
 
@@ -24,31 +31,64 @@ def _tag_owner(self, context):
 
 
 class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
-    value: FloatProperty(name="Value", description="Surface shape coefficient (unit variance)", default=0.0,
-                         min=_rp.SHAPE_RANGE[0], max=_rp.SHAPE_RANGE[1], soft_min=_rp.SHAPE_SOFT_RANGE[0],
-                         soft_max=_rp.SHAPE_SOFT_RANGE[1], precision=3, step=10, update=_tag_owner)
+    value: FloatProperty(
+        name="Value",
+        description="Surface shape coefficient (unit variance)",
+        default=0.0,
+        min=_rp.SHAPE_RANGE[0],
+        max=_rp.SHAPE_RANGE[1],
+        soft_min=_rp.SHAPE_SOFT_RANGE[0],
+        soft_max=_rp.SHAPE_SOFT_RANGE[1],
+        precision=3,
+        step=10,
+        update=_tag_owner,
+    )
 
 
 class ATLAS_PG_expression_value(bpy.types.PropertyGroup):
-    value: FloatProperty(name="Value", description="Expression weight (0 = neutral, 1 = full)", default=0.0,
-                         min=_rp.EXPRESSION_RANGE[0], max=_rp.EXPRESSION_RANGE[1],
-                         soft_min=_rp.EXPRESSION_RANGE[0], soft_max=_rp.EXPRESSION_RANGE[1], precision=3, step=5,
-                         update=_tag_owner)
+    value: FloatProperty(
+        name="Value",
+        description="Expression weight (0 = neutral, 1 = full)",
+        default=0.0,
+        min=_rp.EXPRESSION_RANGE[0],
+        max=_rp.EXPRESSION_RANGE[1],
+        soft_min=_rp.EXPRESSION_RANGE[0],
+        soft_max=_rp.EXPRESSION_RANGE[1],
+        precision=3,
+        step=5,
+        update=_tag_owner,
+    )
 
 
 class ATLAS_PG_latent_value(bpy.types.PropertyGroup):
-    value: FloatProperty(name="Value", description="Skeleton latent coefficient (unit variance)", default=0.0,
-                         min=_rp.LATENT_RANGE[0], max=_rp.LATENT_RANGE[1], soft_min=_rp.LATENT_SOFT_RANGE[0],
-                         soft_max=_rp.LATENT_SOFT_RANGE[1], precision=3, step=10, update=_tag_owner)
+    value: FloatProperty(
+        name="Value",
+        description="Skeleton latent coefficient (unit variance)",
+        default=0.0,
+        min=_rp.LATENT_RANGE[0],
+        max=_rp.LATENT_RANGE[1],
+        soft_min=_rp.LATENT_SOFT_RANGE[0],
+        soft_max=_rp.LATENT_SOFT_RANGE[1],
+        precision=3,
+        step=10,
+        update=_tag_owner,
+    )
 
 
 class ATLAS_PG_attribute_value(bpy.types.PropertyGroup):
-    value: FloatProperty(name="Value",
-                         description="Direct skeletal attribute offset: length attributes are fractions of the "
-                                     "rest bone (0.1 = 10% longer), scale attributes log2 units (1 = twice as large)",
-                         default=0.0, min=_rp.ATTRIBUTE_RANGE[0], max=_rp.ATTRIBUTE_RANGE[1],
-                         soft_min=_rp.ATTRIBUTE_SOFT_RANGE[0], soft_max=_rp.ATTRIBUTE_SOFT_RANGE[1], precision=3,
-                         step=1, update=_tag_owner)
+    value: FloatProperty(
+        name="Value",
+        description="Direct skeletal attribute offset: length attributes are fractions of the "
+        "rest bone (0.1 = 10% longer), scale attributes log2 units (1 = twice as large)",
+        default=0.0,
+        min=_rp.ATTRIBUTE_RANGE[0],
+        max=_rp.ATTRIBUTE_RANGE[1],
+        soft_min=_rp.ATTRIBUTE_SOFT_RANGE[0],
+        soft_max=_rp.ATTRIBUTE_SOFT_RANGE[1],
+        precision=3,
+        step=1,
+        update=_tag_owner,
+    )
     group: StringProperty(name="Group", description="Body region of the attribute")
     kind: StringProperty(name="Kind", description="'length' or 'scale'")
 
@@ -78,31 +118,56 @@ ROLE_ITEMS = [
 
 class ATLAS_PG_character(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
-    model_path: StringProperty(name="Model File", subtype="FILE_PATH",
-                               description="ATLAS model file (.npz) of this character; empty = the built-in body")
+    model_path: StringProperty(
+        name="Model File",
+        subtype="FILE_PATH",
+        description="ATLAS model file (.npz) of this character; empty = the built-in body",
+    )
     model_name: StringProperty(name="Model", description="Name of the model the character was built from")
     fingerprint: StringProperty(name="Fingerprint", description="Rig fingerprint of the model at build time")
     shape: CollectionProperty(type=ATLAS_PG_shape_value)
     expression: CollectionProperty(type=ATLAS_PG_expression_value)
     skeleton: CollectionProperty(type=ATLAS_PG_latent_value)
     attributes: CollectionProperty(type=ATLAS_PG_attribute_value)
-    correctives: BoolProperty(name="Pose Correctives", default=True, update=_on_correctives,
-                              description="Apply the model's pose-corrective shapes")
-    has_correctives: BoolProperty(name="Has Correctives", default=False,
-                                  description="The model ships pose correctives")
+    correctives: BoolProperty(
+        name="Pose Correctives",
+        default=True,
+        update=_on_correctives,
+        description="Apply the model's pose-corrective shapes",
+    )
+    has_correctives: BoolProperty(name="Has Correctives", default=False, description="The model ships pose correctives")
     corrective_target: EnumProperty(
-        name="Corrective Target", default="NODES", update=_on_corrective_target,
-        items=[("NODES", "Geometry Nodes", "Fast: offsets in a hidden helper mesh, added by the body's first "
-                                           "modifier (+0.1 ms per update)"),
-               ("SHAPE_KEY", "Shape Key", "Rewrite the body's ATLAS_corrective shape key (Blender re-copies every "
-                                          "shape key on each update: slower, but visible to tools that read keys)")],
-        description="Where the live pose correctives are written")
-    corrective_helper: PointerProperty(type=bpy.types.Object, name="Corrective Helper",
-                                       description="Hidden mesh holding the live corrective offsets "
-                                                   "(read by the body's Geometry Nodes modifier)")
-    correctives_baked: BoolProperty(name="Correctives Baked", default=False,
-                                    description="Pose correctives are baked into keyframed shape keys; the live "
-                                                "evaluator is paused for this character until the bake is cleared")
+        name="Corrective Target",
+        default="NODES",
+        update=_on_corrective_target,
+        items=[
+            (
+                "NODES",
+                "Geometry Nodes",
+                "Fast: offsets in a hidden helper mesh, added by the body's first modifier (+0.1 ms per update)",
+            ),
+            (
+                "SHAPE_KEY",
+                "Shape Key",
+                (
+                    "Rewrite the body's ATLAS_corrective shape key (Blender re-copies every "
+                    "shape key on each update: slower, but visible to tools that read keys)"
+                ),
+            ),
+        ],
+        description="Where the live pose correctives are written",
+    )
+    corrective_helper: PointerProperty(
+        type=bpy.types.Object,
+        name="Corrective Helper",
+        description="Hidden mesh holding the live corrective offsets (read by the body's Geometry Nodes modifier)",
+    )
+    correctives_baked: BoolProperty(
+        name="Correctives Baked",
+        default=False,
+        description="Pose correctives are baked into keyframed shape keys; the live "
+        "evaluator is paused for this character until the bake is cleared",
+    )
     body: PointerProperty(type=bpy.types.Object, name="Body", description="The character's body mesh")
     preset: StringProperty(name="Preset", description="Last preset applied")
     seed: IntProperty(name="Seed", default=0, description="Seed of the last random identity")
@@ -138,8 +203,12 @@ def _on_scene_model_path(self, context):
 
 
 class ATLAS_PG_scene(bpy.types.PropertyGroup):
-    model_path: StringProperty(name="Model File", subtype="FILE_PATH", update=_on_scene_model_path,
-                               description="Model file for new characters; empty = the built-in body")
+    model_path: StringProperty(
+        name="Model File",
+        subtype="FILE_PATH",
+        update=_on_scene_model_path,
+        description="Model file for new characters; empty = the built-in body",
+    )
     preset: EnumProperty(name="Preset", items=_preset_items, description="Identity of new characters")
     use_random: BoolProperty(name="Random", default=False, description="Draw a random identity from the model prior")
     seed: IntProperty(name="Seed", default=0, min=0, description="Random seed")

@@ -36,7 +36,7 @@ def _on_load_post(*_args):
         character.clear_caches()
         panels.clear_caches()
         props.clear_preset_cache()
-    except Exception:  # noqa: BLE001 - a handler must never raise into Blender
+    except Exception:
         log.exception("ATLAS load_post handler failed")
 
 

@@ -42,6 +42,7 @@ class _Layout:
     def __getattr__(self, name):
         def call(*a, **k):
             return _Layout() if name in ("row", "column", "box", "split") else SimpleNamespace()
+
         return call
 
 
@@ -54,8 +55,10 @@ def bench_model(path: str, label: str, repeat: int) -> dict:
     from atlas_addon.ui.panels import PANEL_CLASSES
 
     model = load_model(path)
-    print(f"\n=== {label}: {model.num_vertices} vertices, {model.num_joints} joints, S={model.num_shape} "
-          f"E={model.num_expression} K={model.num_skeleton} A={model.num_attributes}")
+    print(
+        f"\n=== {label}: {model.num_vertices} vertices, {model.num_joints} joints, S={model.num_shape} "
+        f"E={model.num_expression} K={model.num_skeleton} A={model.num_attributes}"
+    )
     res: dict = {}
     # --- create human (model already loaded & cached: the add-on keeps models in memory)
     times, reports = [], []
@@ -71,8 +74,10 @@ def bench_model(path: str, label: str, repeat: int) -> dict:
     print(f"create human (+ first evaluation)  {_stats(times)}")
     passes = {k: statistics.median(r.timings[k] for r in reports) for k in reports[0].timings}
     print("   passes: " + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in passes.items()) + " ms")
-    print(f"   {reports[0].num_bones} bones, {reports[0].num_shape_keys} shape keys, {reports[0].num_drivers} drivers, "
-          f"{reports[0].num_vertex_groups} vertex groups")
+    print(
+        f"   {reports[0].num_bones} bones, {reports[0].num_shape_keys} shape keys, {reports[0].num_drivers} drivers, "
+        f"{reports[0].num_vertex_groups} vertex groups"
+    )
 
     # --- slider changes
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -83,8 +88,12 @@ def bench_model(path: str, label: str, repeat: int) -> dict:
     api.set_params(rig, p)
     api.evaluated_vertices(rig)
     a = rig.atlas
-    sliders = [("shape", a.shape), ("expression", a.expression), ("skeleton latent", a.skeleton),
-               ("attribute", a.attributes)]
+    sliders = [
+        ("shape", a.shape),
+        ("expression", a.expression),
+        ("skeleton latent", a.skeleton),
+        ("attribute", a.attributes),
+    ]
     for name, coll in sliders:
         if not len(coll):
             continue
@@ -98,7 +107,8 @@ def bench_model(path: str, label: str, repeat: int) -> dict:
             samples.append(time.perf_counter() - t)
             eval_only.append(t1 - t)
         res[f"slider_{name}"] = statistics.median(samples)
-        print(f"slider {name:16s} -> mesh  {_stats(samples)}   (evaluation only {statistics.median(eval_only) * 1e3:.2f} ms)")
+        eval_ms = statistics.median(eval_only) * 1e3
+        print(f"slider {name:16s} -> mesh  {_stats(samples)}   (evaluation only {eval_ms:.2f} ms)")
 
     # --- pose changes
     pb = rig.pose.bones[model.joint_names[min(7, model.num_joints - 1)]]
@@ -174,7 +184,9 @@ def main(argv=None) -> int:
     if default_model_path().is_file():
         models.append((str(default_model_path()), "default body"))
     else:
-        print("NOTE: the default body (atlas_addon/data/atlas_default.npz) is not built yet; measuring synthetic models")
+        print(
+            "NOTE: the default body (atlas_addon/data/atlas_default.npz) is not built yet; measuring synthetic models"
+        )
     big = tmp / "synthetic_13k.npz"
     make_test_model(ring=48, rings_per_tube=17, num_shape=32, num_skeleton=16).save(big)
     models.append((str(big), "synthetic default-size"))
@@ -187,10 +199,12 @@ def main(argv=None) -> int:
         results[label] = bench_model(path, label, args.repeat)
     print("\nsummary (median):")
     for label, r in results.items():
-        print(f"  {label:24s} create {r['create'] * 1e3:7.1f} ms (goal 1000)   "
-              f"shape slider {r.get('slider_shape', float('nan')) * 1e3:6.2f} ms (goal 16)   "
-              f"skeleton slider {r.get('slider_skeleton latent', float('nan')) * 1e3:6.2f} ms   "
-              f"pose {r['pose_mesh'] * 1e3:6.2f} ms   armature only {r['pose_armature only'] * 1e3:6.2f} ms")
+        print(
+            f"  {label:24s} create {r['create'] * 1e3:7.1f} ms (goal 1000)   "
+            f"shape slider {r.get('slider_shape', float('nan')) * 1e3:6.2f} ms (goal 16)   "
+            f"skeleton slider {r.get('slider_skeleton latent', float('nan')) * 1e3:6.2f} ms   "
+            f"pose {r['pose_mesh'] * 1e3:6.2f} ms   armature only {r['pose_armature only'] * 1e3:6.2f} ms"
+        )
     return 0
 
 

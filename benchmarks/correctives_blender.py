@@ -46,7 +46,7 @@ def main() -> None:
 
     import atlas_addon
     from atlas_addon import api
-    from atlas_addon.core import Params, load_model
+    from atlas_addon.core import load_model
     from atlas_addon.core.rotation import euler_xyz_to_matrix
     from atlas_addon.drivers import evaluator
 
@@ -108,7 +108,7 @@ def main() -> None:
             scene.frame_set(f)
             read_mesh()
             times.append(time.perf_counter() - t0)
-        return 1e3 * statistics.median(times[len(frames):] or times)
+        return 1e3 * statistics.median(times[len(frames) :] or times)
 
     def clear_animation():
         rig.animation_data.action = None
@@ -214,21 +214,31 @@ def main() -> None:
     results["c_play"] = playback_ms()
 
     # ---------------------------------------------------------------- report
-    print(f"ATLAS live correctives vs SMPL-X mechanism on '{model.name}': {n_v} vertices, "
-          f"{model.num_joints} bones, {len(key.key_blocks) - 9 * n_joints_smplx} keys on the ATLAS body "
-          f"(+{9 * n_joints_smplx} for the replica)")
-    print(f"network: {net.num_groups} groups, {net.num_hidden} hidden units, "
-          f"{net.active_vertices.size} vertices touched")
-    print(f"core evaluation alone: full {1e3 * statistics.median(t_full):.2f} ms, "
-          f"incremental one joint {1e3 * statistics.median(t_one):.2f} ms")
+    print(
+        f"ATLAS live correctives vs SMPL-X mechanism on '{model.name}': {n_v} vertices, "
+        f"{model.num_joints} bones, {len(key.key_blocks) - 9 * n_joints_smplx} keys on the ATLAS body "
+        f"(+{9 * n_joints_smplx} for the replica)"
+    )
+    print(
+        f"network: {net.num_groups} groups, {net.num_hidden} hidden units, {net.active_vertices.size} vertices touched"
+    )
+    print(
+        f"core evaluation alone: full {1e3 * statistics.median(t_full):.2f} ms, "
+        f"incremental one joint {1e3 * statistics.median(t_one):.2f} ms"
+    )
     print(f"{'':40}{'pose change':>14}{'played frame':>14}")
-    for tag, label in (("a", "(a) armature only"), ("b", "(b) ATLAS live correctives"),
-                       ("c", "(c) SMPL-X replica (486 keys)")):
+    for tag, label in (
+        ("a", "(a) armature only"),
+        ("b", "(b) ATLAS live correctives"),
+        ("c", "(c) SMPL-X replica (486 keys)"),
+    ):
         print(f"{label:40}{results[tag + '_pose']:11.2f} ms{results[tag + '_play']:11.2f} ms")
     for kind in ("pose", "play"):
         a, b, c = results["a_" + kind], results["b_" + kind], results["c_" + kind]
-        print(f"{kind:>5}: (c)/(b) = {c / b:5.1f}   overhead over (a): (b) {b - a:+.2f} ms, (c) {c - a:+.2f} ms, "
-              f"ratio of overheads {(c - a) / max(b - a, 1e-6):5.1f}")
+        print(
+            f"{kind:>5}: (c)/(b) = {c / b:5.1f}   overhead over (a): (b) {b - a:+.2f} ms, (c) {c - a:+.2f} ms, "
+            f"ratio of overheads {(c - a) / max(b - a, 1e-6):5.1f}"
+        )
     print(f"handler statistics during the pose test: {st}; after playback: {st2}")
     print(f"parity during playback (Blender vs Model.forward with correctives): {parity:.2e} m")
 

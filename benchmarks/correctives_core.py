@@ -22,10 +22,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from atlas_addon.core.model import Model, default_model_path  # noqa: E402
-from atlas_addon.core.testing import make_test_model  # noqa: E402
+from atlas_addon.core.model import Model, default_model_path
+from atlas_addon.core.testing import make_test_model
 
 
 def median_ms(fn, repeat: int) -> float:
@@ -51,10 +51,12 @@ def bench(label: str, model: Model, repeat: int) -> None:
     rng = np.random.default_rng(0)
     poses = [random_pose(model, rng) for _ in range(16)]
     sizes = sum(g.w2.size for g in net.groups)
-    print(f"{label}: V={model.num_vertices} groups={net.num_groups} hidden={net.num_hidden} "
-          f"group vertices={sum(g.vertices.size for g in net.groups)} (distinct {net.active_vertices.size}) "
-          f"layer-2 weights={sizes}")
-    it = iter(range(10 ** 9))
+    print(
+        f"{label}: V={model.num_vertices} groups={net.num_groups} hidden={net.num_hidden} "
+        f"group vertices={sum(g.vertices.size for g in net.groups)} (distinct {net.active_vertices.size}) "
+        f"layer-2 weights={sizes}"
+    )
+    it = iter(range(10**9))
     full = median_ms(lambda: net.evaluate(poses[next(it) % 16]), repeat)
     print(f"  full evaluate (all joints bent)           {full:8.3f} ms")
     state = net.new_state()
@@ -66,11 +68,13 @@ def bench(label: str, model: Model, repeat: int) -> None:
         base = poses[0].copy()
         toggles = [base.copy(), base.copy()]
         toggles[1][j] += 0.05
-        k = iter(range(10 ** 9))
-        inc = median_ms(lambda: state.update(toggles[next(k) % 2]), repeat)
-        print(f"  incremental update, one joint ({name:<9}) {inc:8.3f} ms  "
-              f"({state.last_groups_recomputed} groups recomputed)")
-    k = iter(range(10 ** 9))
+        k = iter(range(10**9))
+        inc = median_ms(lambda: state.update(toggles[next(k) % 2]), repeat)  # noqa: B023 - timed right here
+        print(
+            f"  incremental update, one joint ({name:<9}) {inc:8.3f} ms  "
+            f"({state.last_groups_recomputed} groups recomputed)"
+        )
+    k = iter(range(10**9))
     allj = median_ms(lambda: state.update(poses[next(k) % 16]), repeat)
     print(f"  incremental update, every joint changed   {allj:8.3f} ms")
     same = poses[3]
@@ -88,8 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         bench(f"model {a.model.name}", Model.from_file(a.model), a.repeat)
     else:
         print(f"model {a.model}: not installed")
-    bench("test model (ring=48, 17 rings/tube, 24 hidden/group)",
-          make_test_model(ring=48, rings_per_tube=17, hidden_per_group=24), a.repeat)
+    bench(
+        "test model (ring=48, 17 rings/tube, 24 hidden/group)",
+        make_test_model(ring=48, rings_per_tube=17, hidden_per_group=24),
+        a.repeat,
+    )
     return 0
 
 

@@ -27,8 +27,14 @@ from atlas_addon.core.testing import make_test_model  # noqa: E402
 
 def bench(model, repeat: int) -> dict[str, float]:
     rng = np.random.default_rng(0)
-    params = [Params(shape=rng.normal(size=model.num_shape), skeleton=rng.normal(size=model.num_skeleton),
-                     pose=rng.normal(0, 0.3, (model.num_joints, 3))) for _ in range(8)]
+    params = [
+        Params(
+            shape=rng.normal(size=model.num_shape),
+            skeleton=rng.normal(size=model.num_skeleton),
+            pose=rng.normal(0, 0.3, (model.num_joints, 3)),
+        )
+        for _ in range(8)
+    ]
     res = {}
     for label, corr in (("no correctives", False), ("with correctives", True)):
         model.forward(params[0], correctives=corr)
@@ -57,9 +63,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=50)
     ap.add_argument("--model", type=Path, help="also benchmark this model file")
     args = ap.parse_args()
-    cases = [("test model ~1k", make_test_model(ring=12, rings_per_tube=5)),
-             ("test model ~14k", make_test_model(ring=48, rings_per_tube=17)),
-             ("test model ~100k", make_test_model(ring=96, rings_per_tube=61))]
+    cases = [
+        ("test model ~1k", make_test_model(ring=12, rings_per_tube=5)),
+        ("test model ~14k", make_test_model(ring=48, rings_per_tube=17)),
+        ("test model ~100k", make_test_model(ring=96, rings_per_tube=61)),
+    ]
     if default_model_path().is_file():
         cases.append(("default body", load_model()))
     if args.model:

@@ -35,7 +35,7 @@ def write_obj(path: Path, vertices: np.ndarray, model) -> None:
             lines += [f"vt {u:.6f} {v:.6f}\n" for u, v in uvs]
         start = 0
         for n in sizes:
-            idx = corners[start:start + n] + 1
+            idx = corners[start : start + n] + 1
             if uvs is not None:
                 lines.append("f " + " ".join(f"{v}/{start + k + 1}" for k, v in enumerate(idx)) + "\n")
             else:

@@ -34,22 +34,28 @@ def _argv(argv: list[str] | None) -> list[str]:
     if argv is not None:
         return argv
     if "--" in sys.argv:  # blender --background --python make_human.py -- ARGS
-        return sys.argv[sys.argv.index("--") + 1:]
+        return sys.argv[sys.argv.index("--") + 1 :]
     if sys.argv and sys.argv[0].endswith("make_human.py"):
         return sys.argv[1:]
     return []
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="make_human.py", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="make_human.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     who = ap.add_mutually_exclusive_group()
     who.add_argument("--preset", help="preset name from the model (default: mean body)")
     who.add_argument("--random", type=int, metavar="SEED", help="random identity from the model prior")
     ap.add_argument("--model", help="ATLAS model file (.npz); default: the built-in body")
     ap.add_argument("--params", help="JSON file with parameters (Params.to_dict format)")
-    ap.add_argument("--expression", action="append", default=[], metavar="NAME=VALUE",
-                    help="set an expression, e.g. --expression mouthSmileLeft=0.5 (repeatable)")
+    ap.add_argument(
+        "--expression",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set an expression, e.g. --expression mouthSmileLeft=0.5 (repeatable)",
+    )
     ap.add_argument("--pose", choices=sorted(POSES), default="rest", help="pose preset (default: rest)")
     ap.add_argument("--name", default="ATLAS", help="object name of the character")
     ap.add_argument("--out", default="out", help="output directory (default: out/)")
@@ -86,15 +92,27 @@ def export_files(rig, formats: list[str], out_dir: Path, stem: str) -> dict[str,
     for fmt in formats:
         path = out_dir / f"{stem}.{fmt}"
         if fmt == "fbx":
-            bpy.ops.export_scene.fbx(filepath=str(path), use_selection=True, add_leaf_bones=False,
-                                     bake_anim=False, use_armature_deform_only=True)
+            bpy.ops.export_scene.fbx(
+                filepath=str(path),
+                use_selection=True,
+                add_leaf_bones=False,
+                bake_anim=False,
+                use_armature_deform_only=True,
+            )
         elif fmt == "glb":
-            bpy.ops.export_scene.gltf(filepath=str(path), export_format="GLB", use_selection=True,
-                                      export_morph=True, export_skins=True, export_animations=False)
+            bpy.ops.export_scene.gltf(
+                filepath=str(path),
+                export_format="GLB",
+                use_selection=True,
+                export_morph=True,
+                export_skins=True,
+                export_animations=False,
+            )
         elif fmt == "usd":
             path = out_dir / f"{stem}.usdc"
-            bpy.ops.wm.usd_export(filepath=str(path), selected_objects_only=True, export_armatures=True,
-                                  export_shapekeys=True)
+            bpy.ops.wm.usd_export(
+                filepath=str(path), selected_objects_only=True, export_armatures=True, export_shapekeys=True
+            )
         files[fmt] = str(path)
     return files
 
@@ -136,13 +154,16 @@ def main(argv: list[str] | None = None) -> int:
 
         model = character.resolve_model(args.model or "")
         lap("load_model")
-        progress(f"model '{model.name}': {model.num_vertices} vertices, {model.num_joints} joints, "
-                 f"{model.num_shape} shape / {model.num_expression} expression / {model.num_skeleton} skeleton "
-                 f"components, {model.num_attributes} attributes")
+        progress(
+            f"model '{model.name}': {model.num_vertices} vertices, {model.num_joints} joints, "
+            f"{model.num_shape} shape / {model.num_expression} expression / {model.num_skeleton} skeleton "
+            f"components, {model.num_attributes} attributes"
+        )
         report = builder.BuildReport()
         progress("creating the character")
-        rig = api.create_human(bpy.context, preset=args.preset, model=args.model or None, seed=args.random,
-                               name=args.name, report=report)
+        rig = api.create_human(
+            bpy.context, preset=args.preset, model=args.model or None, seed=args.random, name=args.name, report=report
+        )
         lap("create_human")
         p = api.get_params(rig)
         if args.params:
@@ -175,8 +196,10 @@ def main(argv: list[str] | None = None) -> int:
         verts = api.evaluated_vertices(rig)
         lap("evaluate")
         m = measure(model, p)
-        progress(f"height {m.height * 100:.1f} cm, arm span {m.arm_span * 100:.1f} cm, "
-                 f"leg length {m.leg_length * 100:.1f} cm, shoulder width {m.shoulder_width * 100:.1f} cm")
+        progress(
+            f"height {m.height * 100:.1f} cm, arm span {m.arm_span * 100:.1f} cm, "
+            f"leg length {m.leg_length * 100:.1f} cm, shoulder width {m.shoulder_width * 100:.1f} cm"
+        )
 
         stem = args.name if args.random is None else f"{args.name}_seed{args.random}"
         files: dict[str, str] = {}
@@ -205,19 +228,33 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "atlas_version": atlas_addon.__version__,
         "blender_version": bpy.app.version_string,
-        "model": {"name": model.name, "path": str(model.path) if model.path else None,
-                  "vertices": model.num_vertices, "joints": model.num_joints, "shape": model.num_shape,
-                  "expression": model.num_expression, "skeleton": model.num_skeleton,
-                  "attributes": model.num_attributes, "fingerprint": rig.atlas.fingerprint},
+        "model": {
+            "name": model.name,
+            "path": str(model.path) if model.path else None,
+            "vertices": model.num_vertices,
+            "joints": model.num_joints,
+            "shape": model.num_shape,
+            "expression": model.num_expression,
+            "skeleton": model.num_skeleton,
+            "attributes": model.num_attributes,
+            "fingerprint": rig.atlas.fingerprint,
+        },
         "identity": {"preset": args.preset, "seed": args.random},
         "pose": args.pose,
         "height_m": m.height,
         "measurements_cm": {k: round(v, 2) for k, v in m.cm().items()},
         "params": p.to_dict(),
-        "rig": {"bones": report.num_bones, "shape_keys": report.num_shape_keys, "drivers": report.num_drivers,
-                "vertex_groups": report.num_vertex_groups},
-        "timings_s": {**timings, "build_passes": {k: round(v, 4) for k, v in report.timings.items()},
-                      "total": round(time.perf_counter() - t_start, 4)},
+        "rig": {
+            "bones": report.num_bones,
+            "shape_keys": report.num_shape_keys,
+            "drivers": report.num_drivers,
+            "vertex_groups": report.num_vertex_groups,
+        },
+        "timings_s": {
+            **timings,
+            "build_passes": {k: round(v, 4) for k, v in report.timings.items()},
+            "total": round(time.perf_counter() - t_start, 4),
+        },
         "files": files,
     }
     js = out_dir / f"{stem}.json"

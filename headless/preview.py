@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-__all__ = ["setup_preview", "render_png"]
+__all__ = ["render_png", "setup_preview"]
 
 BACKGROUND = (0.255, 0.258, 0.265)  # linear; ≈ the lit floor seen at the horizon (no visible edge)
 FLOOR_COLOR = (0.93, 0.93, 0.94, 1.0)
@@ -21,9 +21,16 @@ def _bounds(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return vertices.min(axis=0), vertices.max(axis=0)
 
 
-def setup_preview(scene: bpy.types.Scene, vertices: np.ndarray, resolution: int = 1024,
-                  azimuth_deg: float = -28.0, elevation_deg: float = 8.0, lens_mm: float = 70.0,
-                  aspect: float = 0.75, floor: bool = True) -> bpy.types.Object:
+def setup_preview(
+    scene: bpy.types.Scene,
+    vertices: np.ndarray,
+    resolution: int = 1024,
+    azimuth_deg: float = -28.0,
+    elevation_deg: float = 8.0,
+    lens_mm: float = 70.0,
+    aspect: float = 0.75,
+    floor: bool = True,
+) -> bpy.types.Object:
     """Camera + Workbench settings framing ``vertices`` (world, (V, 3)); the character faces -Y.
 
     ``azimuth_deg`` turns the camera around the body (0 = straight in front), ``elevation_deg``
@@ -35,7 +42,7 @@ def setup_preview(scene: bpy.types.Scene, vertices: np.ndarray, resolution: int 
     # --- render settings
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.render.resolution_y = int(resolution)
-    scene.render.resolution_x = int(round(resolution * aspect))
+    scene.render.resolution_x = round(resolution * aspect)
     scene.render.resolution_percentage = 100
     scene.render.film_transparent = False
     scene.render.image_settings.file_format = "PNG"

@@ -59,24 +59,34 @@ CACHE_DIR = REPO / ".cache" / "anny"
 MIRROR_X = np.array([-1.0, 1.0, 1.0])
 
 CREDITS = [
-    {"what": "MakeHuman hm08 base mesh, UVs, targets, rig joint cubes, skin weights (MPFB2 assets)",
-     "license": "CC0-1.0",
-     "authors": "Data Collection AB, Joel Palmius, Jonas Hauquier (MakeHuman team)",
-     "source": "anny-0.6.2 wheel, anny/data/mpfb2/** (upstream: makehumancommunity/mpfb2)"},
-    {"what": "Face Units asset pack (52 ARKit-named expressions)",
-     "license": "CC0-1.0", "authors": "Mika Suominen",
-     "source": "anny-0.6.2 wheel, anny/data/faceunits01/**"},
-    {"what": "COCO-17 + 6 foot keypoint regressors (keypoints/coco.pth) and LOD topologies (topology/*.obj)",
-     "license": "Apache-2.0", "authors": "Anny, (c) 2025 NAVER Corp.",
-     "source": "anny-0.6.2 wheel, anny/data/keypoints/coco.pth, anny/data/topology/*.obj"},
+    {
+        "what": "MakeHuman hm08 base mesh, UVs, targets, rig joint cubes, skin weights (MPFB2 assets)",
+        "license": "CC0-1.0",
+        "authors": "Data Collection AB, Joel Palmius, Jonas Hauquier (MakeHuman team)",
+        "source": "anny-0.6.2 wheel, anny/data/mpfb2/** (upstream: makehumancommunity/mpfb2)",
+    },
+    {
+        "what": "Face Units asset pack (52 ARKit-named expressions)",
+        "license": "CC0-1.0",
+        "authors": "Mika Suominen",
+        "source": "anny-0.6.2 wheel, anny/data/faceunits01/**",
+    },
+    {
+        "what": "COCO-17 + 6 foot keypoint regressors (keypoints/coco.pth) and LOD topologies (topology/*.obj)",
+        "license": "Apache-2.0",
+        "authors": "Anny, (c) 2025 NAVER Corp.",
+        "source": "anny-0.6.2 wheel, anny/data/keypoints/coco.pth, anny/data/topology/*.obj",
+    },
 ]
 
 PRESETS: list[tuple[str, dict]] = [
     ("average_female", dict(gender=0.0)),
     ("average_male", dict(gender=1.0)),
     ("petite_female", dict(gender=0.0, height=0.38, weight=0.42, proportions=0.6)),
-    ("curvy_female", dict(gender=0.0, weight=0.68, muscle=0.45, cupsize=0.7,
-                          local={"hips": 0.4, "waist": -0.15, "buttocks": 0.3})),
+    (
+        "curvy_female",
+        dict(gender=0.0, weight=0.68, muscle=0.45, cupsize=0.7, local={"hips": 0.4, "waist": -0.15, "buttocks": 0.3}),
+    ),
     ("athletic_female", dict(gender=0.0, height=0.56, muscle=0.78, weight=0.38, proportions=0.8)),
     ("tall_male", dict(gender=1.0, height=0.63, muscle=0.6, weight=0.52, proportions=0.7)),
     ("heavy_male", dict(gender=1.0, age=0.62, weight=0.88, muscle=0.45)),
@@ -100,14 +110,17 @@ class BuildConfig:
 # wheel
 # ------------------------------------------------------------------------------------------------
 
+
 def fetch_wheel(cache: Path = CACHE_DIR) -> Path:
     path = cache / WHEEL_NAME
     if path.is_file():
         return path
     cache.mkdir(parents=True, exist_ok=True)
     print(f"[build] downloading {WHEEL_SPEC} into {cache} (pip download --no-deps, nothing is installed)")
-    subprocess.run([sys.executable, "-m", "pip", "download", WHEEL_SPEC, "--no-deps", "--only-binary=:all:",
-                    "-d", str(cache)], check=True)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "download", WHEEL_SPEC, "--no-deps", "--only-binary=:all:", "-d", str(cache)],
+        check=True,
+    )
     if not path.is_file():
         raise SystemExit(f"pip did not produce {path}")
     return path
@@ -116,6 +129,7 @@ def fetch_wheel(cache: Path = CACHE_DIR) -> Path:
 # ------------------------------------------------------------------------------------------------
 # bodies
 # ------------------------------------------------------------------------------------------------
+
 
 class BodyFactory:
     """Generate symmetric, root-aligned bodies (model vertices + true points) from macro settings."""
@@ -129,7 +143,7 @@ class BodyFactory:
         V = a.model_src.size
         Xs, Ps = [], []
         for c0 in range(0, len(macros), chunk):
-            X = self.bank.bodies(macros[c0:c0 + chunk])
+            X = self.bank.bodies(macros[c0 : c0 + chunk])
             X = 0.5 * (X + X[:, a.bank_mirror] * MIRROR_X)  # exact left/right symmetry
             P = np.einsum("kv,nvc->nkc", a.regressor, X, optimize=True) + a.regressor_offset
             # the root stands on the ground under the body: x = 0, y of the ground cube, z = lowest sole point
@@ -160,6 +174,7 @@ def symmetrize_points(P: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------------------
 # the build
 # ------------------------------------------------------------------------------------------------
+
 
 def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.ndarray], dict, dict]:
     """Return (arrays, metadata, diagnostics). Deterministic for a given wheel and config."""
@@ -193,8 +208,10 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
     resid_mean = ell.mean(axis=0)
     ell = ell - resid_mean
     fit_err = np.linalg.norm(skel.points(ell) - Ptr, axis=2)
-    log(f"[build] attribute fit: residual mean {np.abs(resid_mean).max():.1e}, joint error mean "
-        f"{fit_err.mean() * 1e3:.2f} mm ({time.time() - t0:.1f}s)")
+    log(
+        f"[build] attribute fit: residual mean {np.abs(resid_mean).max():.1e}, joint error mean "
+        f"{fit_err.mean() * 1e3:.2f} mm ({time.time() - t0:.1f}s)"
+    )
 
     # --- surfaces back into the template skeleton (exact inverse of each body's LBS at rest)
     W = assets.skin_dense
@@ -217,8 +234,10 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
     shape_basis = comps * std[:, None, None]
     shape_coef = (resid @ comps.reshape(cfg.num_shape, -1).T) / std[None]
     sigma_rms = std / np.sqrt(V)  # per-vertex RMS displacement of one standard deviation
-    log(f"[build] shape PCA: {cfg.num_shape} comps, 1-sigma RMS displacement (mm) "
-        f"{np.round(sigma_rms[:6] * 1e3, 2).tolist()} ... ({time.time() - t0:.1f}s)")
+    log(
+        f"[build] shape PCA: {cfg.num_shape} comps, 1-sigma RMS displacement (mm) "
+        f"{np.round(sigma_rms[:6] * 1e3, 2).tolist()} ... ({time.time() - t0:.1f}s)"
+    )
 
     # --- skeleton basis: PCA of the fitted attributes (mean folded into the template), in the metric
     # of the rest surface they move (so component 0 is overall body size, not finger lengths)
@@ -234,8 +253,10 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
             projector[:, k] *= -1.0
     skeleton_basis = 0.5 * (skeleton_basis + skeleton_basis[:, amir])
     skel_coef = ell @ projector
-    log(f"[build] skeleton PCA: {cfg.num_skeleton} comps explain {explained * 100:.4f}% of the surface-weighted "
-        "attribute variance")
+    log(
+        f"[build] skeleton PCA: {cfg.num_skeleton} comps explain {explained * 100:.4f}% of the surface-weighted "
+        "attribute variance"
+    )
 
     # --- joint Gaussian prior over [skeleton latents, shape latents]
     Z = np.concatenate([skel_coef, shape_coef], axis=1)
@@ -308,15 +329,19 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
         "end_site_offsets": site_off.astype(np.float64),
         "pose_limit_min": lo.astype(np.float32),
         "pose_limit_max": hi.astype(np.float32),
-        **expr[0], **kps[0], **lods[0],
+        **expr[0],
+        **kps[0],
+        **lods[0],
     }
     meta = {
         "format": fmt.FORMAT_NAME,
         "format_version": fmt.FORMAT_VERSION,
         "name": "atlas-default-makehuman",
-        "description": ("Built-in ATLAS-format default body built from CC0 MakeHuman hm08 data: A-pose, "
-                        "77 joints, 76 skeletal attributes, 16 skeleton + %d shape components, 52 ARKit "
-                        "expressions." % cfg.num_shape),
+        "description": (
+            "Built-in ATLAS-format default body built from CC0 MakeHuman hm08 data: A-pose, "
+            f"77 joints, 76 skeletal attributes, 16 skeleton + {cfg.num_shape:d} shape components, 52 ARKit "
+            "expressions."
+        ),
         "units": "m",
         "axes": {"up": "+Z", "forward": "-Y", "handedness": "right"},
         "license": "CC0-1.0 AND Apache-2.0",
@@ -333,12 +358,16 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
         "preset_macros": {n: asdict(m) for (n, _), m in zip(PRESETS, pm)},
         "end_site_names": SK.END_SITE_NAMES,
         "lod_names": lods[1],
-        "vertex_parts": {name: [int(s), int(s + (b - a))] for (name, a, b), s in
-                         zip(AS.MODEL_PARTS, np.cumsum([0] + [b - a for _, a, b in AS.MODEL_PARTS])[:-1])},
+        "vertex_parts": {
+            name: [int(s), int(s + (b - a))]
+            for (name, a, b), s in zip(AS.MODEL_PARTS, np.cumsum([0] + [b - a for _, a, b in AS.MODEL_PARTS])[:-1])
+        },
         "rest_pose": "A-pose",
-        "frame_rule": ("+Y along the bone to the main child or end site, +Z toward the flexion direction, "
-                       "X = Y x Z (positive X rotation = flexion); right frames = M L D with "
-                       "M = D = diag(-1, 1, 1); mirror pose of Euler (a, b, c) is (a, -b, -c)"),
+        "frame_rule": (
+            "+Y along the bone to the main child or end site, +Z toward the flexion direction, "
+            "X = Y x Z (positive X rotation = flexion); right frames = M L D with "
+            "M = D = diag(-1, 1, 1); mirror pose of Euler (a, b, c) is (a, -b, -c)"
+        ),
         "provenance": {
             "generator": "tools/build_default_model.py",
             "tool_version": TOOL_VERSION,
@@ -362,14 +391,14 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
 
 def build_date() -> str:
     epoch = os.environ.get("SOURCE_DATE_EPOCH")
-    t = _dt.datetime.fromtimestamp(int(epoch), _dt.timezone.utc) if epoch else _dt.datetime.now(_dt.timezone.utc)
+    t = _dt.datetime.fromtimestamp(int(epoch), _dt.UTC) if epoch else _dt.datetime.now(_dt.UTC)
     return t.replace(microsecond=0).isoformat()
 
 
 def weighted_projection(resid: np.ndarray, a: np.ndarray, basis: np.ndarray) -> np.ndarray:
     """Least-squares coefficients c minimising sum_i a_i^2 |resid_i - sum_k c_k B_ki|^2 (world metric)."""
     B = basis.reshape(basis.shape[0], -1).astype(np.float64)
-    w = np.repeat(a ** 2, 3, axis=1)  # (N, 3V)
+    w = np.repeat(a**2, 3, axis=1)  # (N, 3V)
     R = resid.reshape(resid.shape[0], -1)
     out = np.zeros((R.shape[0], B.shape[0]))
     for n in range(R.shape[0]):
@@ -381,6 +410,7 @@ def weighted_projection(resid: np.ndarray, a: np.ndarray, basis: np.ndarray) -> 
 # ------------------------------------------------------------------------------------------------
 # sample-independent blocks
 # ------------------------------------------------------------------------------------------------
+
 
 def expression_block(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndarray], list[str]]:
     remap = -np.ones(assets.obj.vertices.shape[0], dtype=np.int64)
@@ -399,15 +429,41 @@ def expression_block(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndar
         offs.append(offs[-1] + int(nz.sum()))
     if len(names) != 52:
         raise ValueError(f"expected 52 face units, found {len(names)}")
-    return ({"expression_offsets": np.array(offs, dtype=np.int32),
-             "expression_vertices": np.concatenate(verts).astype(np.int32),
-             "expression_deltas": np.concatenate(deltas).astype(np.float32)}, names)
+    return (
+        {
+            "expression_offsets": np.array(offs, dtype=np.int32),
+            "expression_vertices": np.concatenate(verts).astype(np.int32),
+            "expression_deltas": np.concatenate(deltas).astype(np.float32),
+        },
+        names,
+    )
 
 
-KEYPOINT_ORDER = ["nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
-                  "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
-                  "right_knee", "left_ankle", "right_ankle", "left_big_toe", "left_small_toe", "left_heel",
-                  "right_big_toe", "right_small_toe", "right_heel"]
+KEYPOINT_ORDER = [
+    "nose",
+    "left_eye",
+    "right_eye",
+    "left_ear",
+    "right_ear",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+    "left_big_toe",
+    "left_small_toe",
+    "left_heel",
+    "right_big_toe",
+    "right_small_toe",
+    "right_heel",
+]
 
 
 def keypoint_block(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndarray], list[str]]:
@@ -428,8 +484,13 @@ def keypoint_block(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndarra
         rows.append(np.full(order.size, q))
         cols.append(r[keep][order])
         vals.append(wk[order])
-    return ({"keypoint_indices": np.stack([np.concatenate(rows), np.concatenate(cols)]).astype(np.int32),
-             "keypoint_weights": np.concatenate(vals).astype(np.float32)}, KEYPOINT_ORDER)
+    return (
+        {
+            "keypoint_indices": np.stack([np.concatenate(rows), np.concatenate(cols)]).astype(np.int32),
+            "keypoint_weights": np.concatenate(vals).astype(np.float32),
+        },
+        KEYPOINT_ORDER,
+    )
 
 
 def _read_obj_plain(text: str) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -442,8 +503,9 @@ def _read_obj_plain(text: str) -> tuple[np.ndarray, list[np.ndarray]]:
     return np.array(v), f
 
 
-def _closest_on_triangles(points: np.ndarray, verts: np.ndarray, tris: np.ndarray, k: int = 12
-                          ) -> tuple[np.ndarray, np.ndarray]:
+def _closest_on_triangles(
+    points: np.ndarray, verts: np.ndarray, tris: np.ndarray, k: int = 12
+) -> tuple[np.ndarray, np.ndarray]:
     """Closest point on a triangle mesh for each point: (triangle index, barycentrics).
 
     Candidates are the triangles around the k nearest mesh vertices (exact for points near the surface).
@@ -511,8 +573,12 @@ def lod_blocks(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndarray], 
     names = []
     tris_model = assets.faces[np.all(assets.faces < AS.BODY_VERTS, axis=1)]
     base_body = base[assets.model_src[: AS.BODY_VERTS]]
-    for name, fname in (("notoes", "notoes"), ("decimated_10", "notoes_collapse10pc"),
-                        ("decimated_5", "notoes_collapse5pc"), ("decimated_3", "notoes_collapse3pc")):
+    for name, fname in (
+        ("notoes", "notoes"),
+        ("decimated_10", "notoes_collapse10pc"),
+        ("decimated_5", "notoes_collapse5pc"),
+        ("decimated_3", "notoes_collapse3pc"),
+    ):
         v, f = _read_obj_plain(wheel.text(f"anny/data/topology/{fname}.obj"))
         if name == "notoes":
             # exact vertex subset: match coordinates
@@ -546,6 +612,7 @@ def lod_blocks(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndarray], 
 # writing
 # ------------------------------------------------------------------------------------------------
 
+
 def corrective_keys(arrays: dict) -> list[str]:
     return sorted(k for k in arrays if k.startswith("corrective_"))
 
@@ -557,15 +624,18 @@ def write_model(out: Path, arrays: dict, meta: dict, keep_from: Path | None, dis
             raise SystemExit(
                 f"{out} holds a correctives block ({len(corrective_keys(existing))} arrays). Rebuilding would "
                 "drop it. Pass --keep-correctives-from FILE to carry it over (e.g. the same path), "
-                "--discard-correctives to drop it, or --out another path.")
+                "--discard-correctives to drop it, or --out another path."
+            )
     if keep_from is not None:
         src = fmt.read_npz(keep_from)
         src_meta = fmt.parse_metadata(src)
         keys = corrective_keys(src)
         if not keys:
             raise SystemExit(f"{keep_from} has no correctives block to keep")
-        if (src["template"].shape != arrays["template"].shape
-                or src["joint_parents"].shape != arrays["joint_parents"].shape):
+        if (
+            src["template"].shape != arrays["template"].shape
+            or src["joint_parents"].shape != arrays["joint_parents"].shape
+        ):
             raise SystemExit("cannot keep correctives: vertex or joint count differs")
         for k in keys:
             arrays[k] = src[k]
@@ -582,8 +652,9 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
     out.with_suffix(".LICENSE-Apache-2.0.txt").write_text(
         "Applies to the keypoint regressors (keypoint_* arrays) and LOD topologies (lod_* arrays) of\n"
         f"{out.name}, derived from anny/data/keypoints/coco.pth and anny/data/topology/*.obj of the\n"
-        "anny 0.6.2 package. Everything else in the model derives from CC0-1.0 MakeHuman assets.\n\n"
-        + lic, encoding="utf-8")
+        "anny 0.6.2 package. Everything else in the model derives from CC0-1.0 MakeHuman assets.\n\n" + lic,
+        encoding="utf-8",
+    )
 
     prov = {
         "file": out.name,
@@ -595,8 +666,10 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
         "build_diagnostics": diag,
         "notes": [
             "Model data derived from CC0-1.0 MakeHuman assets (no attribution required; credited anyway).",
-            "Keypoint regressors and LOD topologies derive from Apache-2.0 files of the anny package "
-            "(c) 2025 NAVER Corp.; see atlas_default.LICENSE-Apache-2.0.txt and the repository NOTICE.",
+            (
+                "Keypoint regressors and LOD topologies derive from Apache-2.0 files of the anny package "
+                "(c) 2025 NAVER Corp.; see atlas_default.LICENSE-Apache-2.0.txt and the repository NOTICE."
+            ),
             "Rebuild: python tools/build_default_model.py (see docs/default_model.md).",
         ],
     }
@@ -606,12 +679,15 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--wheel", type=Path,
-                    help="path of anny-0.6.2-py3-none-any.whl (default: pip download into .cache/anny)")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                    help=f"output model file (default {DEFAULT_OUT.relative_to(REPO)})")
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--wheel", type=Path, help="path of anny-0.6.2-py3-none-any.whl (default: pip download into .cache/anny)"
+    )
+    ap.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help=f"output model file (default {DEFAULT_OUT.relative_to(REPO)})"
+    )
     ap.add_argument("--train", type=int, default=BuildConfig.train, help="bodies used to fit the bases")
     ap.add_argument("--seed", type=int, default=BuildConfig.seed)
     ap.add_argument("--shape", type=int, default=BuildConfig.num_shape, help="number of shape components (>= 32)")

@@ -92,7 +92,7 @@ def polygon_materials(model: Model, vertices: np.ndarray) -> np.ndarray:
         j = model.joint_index(f"eye_{side}")
         fwd = model.end_site_positions(model.rest)[site[f"eye_end_{side}"]] - model.rest.translations[j]
         fwd /= np.linalg.norm(fwd)
-        cent = np.array([vertices[corners[starts[p]:starts[p] + sizes[p]]].mean(axis=0) for p in sel])
+        cent = np.array([vertices[corners[starts[p] : starts[p] + sizes[p]]].mean(axis=0) for p in sel])
         d = cent - centre
         cosang = (d @ fwd) / np.linalg.norm(d, axis=1)
         mat[sel] = np.where(cosang > math.cos(math.radians(24)), 2, 1)
@@ -116,7 +116,7 @@ def add_body(name: str, model: Model, vertices: np.ndarray, location, rotation_z
     uv.data.foreach_set("uv", np.ascontiguousarray(model.polygon_uvs, dtype=np.float32).ravel())
     me.update(calc_edges=True)
     me.polygons.foreach_set("use_smooth", np.ones(sizes.size, dtype=bool))
-    for m in (mats or []):
+    for m in mats or []:
         me.materials.append(m)
     if mats:
         me.polygons.foreach_set("material_index", polygon_materials(model, vertices))
@@ -277,8 +277,11 @@ def component_sheet(model: Model, out: Path, scale: float) -> None:
     scene = setup_scene(int(3200 * scale), int(3200 * scale * ((len(rows) - 1) * dz + top - bottom) / width))
     ms = mats()
     lab = material("label", LABEL)
-    bone_mats = [material("longer", (0.85, 0.1, 0.08, 1.0)), material("shorter", (0.1, 0.25, 0.9, 1.0)),
-                 material("same", (0.25, 0.25, 0.25, 1.0))]
+    bone_mats = [
+        material("longer", (0.85, 0.1, 0.08, 1.0)),
+        material("shorter", (0.1, 0.25, 0.9, 1.0)),
+        material("same", (0.25, 0.25, 0.25, 1.0)),
+    ]
     for r, (row, rot) in enumerate(rows):
         for c, (kind, k, s, p) in enumerate(row):
             v = rest_vertices(model, p)

@@ -18,13 +18,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from atlas_addon.core.model import Model, default_model_path  # noqa: E402
-from tools.correctives.metrics import raise_axis  # noqa: E402
-from tools.correctives.pipeline import strip_correctives  # noqa: E402
-from tools.correctives.reference import ReferenceDeformer  # noqa: E402
-from tools.correctives.report import posed_with, settings_from_metadata  # noqa: E402
+from atlas_addon.core.model import Model, default_model_path
+from tools.correctives.metrics import raise_axis
+from tools.correctives.pipeline import strip_correctives
+from tools.correctives.reference import ReferenceDeformer
+from tools.correctives.report import posed_with, settings_from_metadata
 
 
 def scenario_list(model: Model, deformer: ReferenceDeformer) -> list[dict]:
@@ -45,35 +45,53 @@ def scenario_list(model: Model, deformer: ReferenceDeformer) -> list[dict]:
 
     def deg(p, j, ax):
         return f"{abs(np.degrees(p[j, ax])):.0f}°"
+
     j = joint("elbow_l")
     if j is not None:
         p = pose_of(j, 0, 120)
-        out.append(dict(name="elbow", title=f"left elbow flexion {deg(p, j, 0)}", pose=p, focus=j,
-                        view="flex", scale=0.30))
+        out.append(
+            dict(name="elbow", title=f"left elbow flexion {deg(p, j, 0)}", pose=p, focus=j, view="flex", scale=0.30)
+        )
     j = joint("knee_l")
     if j is not None:
         p = pose_of(j, 0, 120)
-        out.append(dict(name="knee", title=f"left knee flexion {deg(p, j, 0)}", pose=p, focus=j,
-                        view="flex", scale=0.45))
+        out.append(
+            dict(name="knee", title=f"left knee flexion {deg(p, j, 0)}", pose=p, focus=j, view="flex", scale=0.45)
+        )
     j = joint("hip_l")
     if j is not None:
         p = pose_of(j, 0, 110)
-        out.append(dict(name="hip", title=f"left hip flexion {deg(p, j, 0)}", pose=p, focus=j,
-                        view="flex", scale=0.60))
+        out.append(dict(name="hip", title=f"left hip flexion {deg(p, j, 0)}", pose=p, focus=j, view="flex", scale=0.60))
     j = joint("shoulder_l")
     if j is not None:
         ax, sg = raise_axis(model, deformer, j, np.radians(90))
         p = pose_of(j, ax, sg * 90)
-        out.append(dict(name="shoulder", title=f"left shoulder raise {deg(p, j, ax)}", pose=p, focus=j,
-                        view=np.array([0.0, -1.0, 0.0]), scale=0.45))
+        out.append(
+            dict(
+                name="shoulder",
+                title=f"left shoulder raise {deg(p, j, ax)}",
+                pose=p,
+                focus=j,
+                view=np.array([0.0, -1.0, 0.0]),
+                scale=0.45,
+            )
+        )
     j = joint("forearm_twist_l", "wrist_l")
     w = joint("wrist_l")
     if j is not None:
         p = pose_of(j, 1, 90)
         if w is not None and w != j:
             p[w, 1] = np.clip(np.radians(90), lo[w, 1], hi[w, 1])
-        out.append(dict(name="wrist_twist", title=f"left forearm twist {deg(p, j, 1)}", pose=p,
-                        focus=w if w is not None else j, view=np.array([0.0, -1.0, 0.0]), scale=0.35))
+        out.append(
+            dict(
+                name="wrist_twist",
+                title=f"left forearm twist {deg(p, j, 1)}",
+                pose=p,
+                focus=w if w is not None else j,
+                view=np.array([0.0, -1.0, 0.0]),
+                scale=0.35,
+            )
+        )
     return out
 
 
@@ -94,9 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default=None, help="comma list of scenario names")
     a = ap.parse_args(argv)
 
-    import bpy  # noqa: PLC0415
+    import bpy
 
-    from atlas_addon.bridge.mesh_io import create_mesh  # noqa: PLC0415
+    from atlas_addon.bridge.mesh_io import create_mesh
 
     model = Model.from_file(a.model)
     ref_s, _ = settings_from_metadata(model)
@@ -108,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     sizes, corners = polys
     a.out.mkdir(parents=True, exist_ok=True)
 
-    import OpenImageIO as oiio  # noqa: PLC0415
+    import OpenImageIO as oiio
 
     wanted = None if a.only is None else set(a.only.split(","))
     for sc in scenario_list(base, deformer):
@@ -144,9 +162,13 @@ def main(argv: list[str] | None = None) -> int:
                 view = view if view[0] * np.sign(focus[0] + 1e-9) > 0 else -view
         view = view / np.linalg.norm(view)
         panels = []
-        for k, (label, x, col) in enumerate((("LBS", lbs, heat(e_l, a.max_error)),
-                                              ("LBS + correctives", cor, heat(e_c, a.max_error)),
-                                              ("reference", ref, None))):
+        for k, (label, x, col) in enumerate(
+            (
+                ("LBS", lbs, heat(e_l, a.max_error)),
+                ("LBS + correctives", cor, heat(e_c, a.max_error)),
+                ("reference", ref, None),
+            )
+        ):
             for ob in list(bpy.data.objects):
                 bpy.data.objects.remove(ob)
             me = create_mesh(f"m{k}", x.astype(np.float32), sizes, corners)
@@ -164,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
             scene.collection.objects.link(cam)
             scene.camera = cam
             eye = focus + 3.0 * view
-            import mathutils  # noqa: PLC0415
+            import mathutils
 
             d = mathutils.Vector((focus - eye).tolist())
             up = "Z" if abs(view[2]) < 0.9 else "Y"
@@ -182,7 +204,15 @@ def main(argv: list[str] | None = None) -> int:
         for k, img in enumerate(imgs):
             oiio.ImageBufAlgo.paste(comp, k * w, bar, 0, 0, img, roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
             err = {0: e_l, 1: e_c}.get(k)
-            text = (sc["title"] + ": " if k == 0 else "") + panels[k][0] + ("" if err is None else f"  (max {err.max():.1f} mm, mean {err[err > 0.1].mean() if (err > 0.1).any() else 0:.1f} mm)")
+            text = (
+                (sc["title"] + ": " if k == 0 else "")
+                + panels[k][0]
+                + (
+                    ""
+                    if err is None
+                    else f"  (max {err.max():.1f} mm, mean {err[err > 0.1].mean() if (err > 0.1).any() else 0:.1f} mm)"
+                )
+            )
             oiio.ImageBufAlgo.render_text(comp, k * w + 10, 24, text, 17, "", (0.1, 0.1, 0.1))
         out = a.out / f"correctives_{sc['name']}.png"
         comp.write(str(out))

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Print the corrective measurements of a model on its held-out poses (docs/correctives.md).
 
-    .venv/bin/python tools/report_correctives.py [--model atlas_addon/data/atlas_default.npz] [--json out.json]
+.venv/bin/python tools/report_correctives.py [--model atlas_addon/data/atlas_default.npz] [--json out.json]
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from atlas_addon.core.model import Model, default_model_path  # noqa: E402
-from tools.correctives.report import compute_metrics, format_metrics  # noqa: E402
+from atlas_addon.core.model import Model, default_model_path
+from tools.correctives.report import compute_metrics, format_metrics
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,8 +28,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{a.model}: no trained corrective block (run tools/train_correctives.py)", file=sys.stderr)
         return 1
     info = model.metadata["correctives"]
-    print(f"{model!r}\ntrained {info.get('date')} seed {info['training']['seed']} reference {info['reference']} "
-          f"data hash {info.get('data_hash')}")
+    print(
+        f"{model!r}\ntrained {info.get('date')} seed {info['training']['seed']} reference {info['reference']} "
+        f"data hash {info.get('data_hash')}"
+    )
     m = compute_metrics(model, max_holdout=a.max_holdout, log=print)
     print(format_metrics(m))
     if a.json:

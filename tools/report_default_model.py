@@ -40,7 +40,7 @@ def find_wheel(explicit: Path | None = None, download: bool = True) -> Path | No
     if download:
         try:
             return fetch_wheel()
-        except Exception as exc:  # no network
+        except Exception as exc:  # noqa: BLE001 - no network
             print(f"[report] cannot fetch the wheel: {exc}")
     return None
 
@@ -87,20 +87,28 @@ def print_model_summary(model: Model, path: Path) -> None:
     kinds = model.attribute_kinds
     sizes = model.polygons[0] if model.polygons else np.zeros(0)
     print(f"model: {path} ({path.stat().st_size / 1e6:.2f} MB)  {model!r}")
-    print(f"  vertices {model.num_vertices} ({meta.get('vertex_parts')}), triangles {model.faces.shape[0]}, "
-          f"polygons {sizes.size} (quads {int((sizes == 4).sum())}), UV corners "
-          f"{0 if model.polygon_uvs is None else model.polygon_uvs.shape[0]}")
-    print(f"  joints {model.num_joints}, end sites {len(model.end_site_names)}, attributes {model.num_attributes} "
-          f"= {kinds.count('scale')} scales + {kinds.count('length')} lengths, skeleton comps {model.num_skeleton}, "
-          f"shape comps {model.num_shape}, expressions {model.num_expression}, keypoints {model.num_keypoints}, "
-          f"LODs {model.lod_names}")
+    print(
+        f"  vertices {model.num_vertices} ({meta.get('vertex_parts')}), triangles {model.faces.shape[0]}, "
+        f"polygons {sizes.size} (quads {int((sizes == 4).sum())}), UV corners "
+        f"{0 if model.polygon_uvs is None else model.polygon_uvs.shape[0]}"
+    )
+    print(
+        f"  joints {model.num_joints}, end sites {len(model.end_site_names)}, attributes {model.num_attributes} "
+        f"= {kinds.count('scale')} scales + {kinds.count('length')} lengths, skeleton comps {model.num_skeleton}, "
+        f"shape comps {model.num_shape}, expressions {model.num_expression}, keypoints {model.num_keypoints}, "
+        f"LODs {model.lod_names}"
+    )
     nnz = (model.skin_weights > 0).sum(axis=1)
     sums = model.skin_weights.sum(axis=1, dtype=np.float32)
-    print(f"  skin: <= {model.skin_weights.shape[1]} slots, max influences used {int(nnz.max())}, "
-          f"float32 row-sum error {float(np.abs(sums - 1).max()):.1e}")
+    print(
+        f"  skin: <= {model.skin_weights.shape[1]} slots, max influences used {int(nnz.max())}, "
+        f"float32 row-sum error {float(np.abs(sums - 1).max()):.1e}"
+    )
     prov = meta.get("provenance", {})
-    print(f"  provenance: {prov.get('wheel')} sha256 {prov.get('wheel_sha256', '')[:16]}..., built "
-          f"{prov.get('build_date')}, tool {prov.get('tool_version')}, settings {prov.get('settings')}")
+    print(
+        f"  provenance: {prov.get('wheel')} sha256 {prov.get('wheel_sha256', '')[:16]}..., built "
+        f"{prov.get('build_date')}, tool {prov.get('tool_version')}, settings {prov.get('settings')}"
+    )
     print(f"  correctives: {'present' if model.has_correctives else 'absent (trained separately)'}")
 
 
@@ -124,10 +132,14 @@ def main(argv: list[str] | None = None) -> int:
 
     print("\n== symmetry of the mean skeleton / frames ==")
     sym = EV.symmetry_report(model)
-    print(f"  mirrored joint pairs: max distance {sym['pair_distance_mm']:.4f} mm; centre joints max |x| "
-          f"{sym['centre_abs_x_mm']:.4f} mm; template mirror error {sym['template_mirror_mm']:.4f} mm")
-    print(f"  frames: max |R R^T - I| {sym['frame_orthonormality']:.1e}, min det {sym['frame_det_min']:.6f}, "
-          f"mirror rule |R_r - M R_l D| {sym['frame_mirror_error']:.1e}")
+    print(
+        f"  mirrored joint pairs: max distance {sym['pair_distance_mm']:.4f} mm; centre joints max |x| "
+        f"{sym['centre_abs_x_mm']:.4f} mm; template mirror error {sym['template_mirror_mm']:.4f} mm"
+    )
+    print(
+        f"  frames: max |R R^T - I| {sym['frame_orthonormality']:.1e}, min det {sym['frame_det_min']:.6f}, "
+        f"mirror rule |R_r - M R_l D| {sym['frame_mirror_error']:.1e}"
+    )
 
     print("\n== presets (rest pose) ==")
     for name, p in model.presets.items():
@@ -160,18 +172,26 @@ def main(argv: list[str] | None = None) -> int:
         print("     K   | 76-attribute fit  | 16-comp skeleton fit")
         for i, k in enumerate(rec.ks):
             a, b = rec.rms_fit76[i] * 1e3, rec.rms_pca16[i] * 1e3
-            print(f"    {k:3d}  | {a.mean():6.2f} [{np.percentile(a, 95):5.2f}] | "
-                  f"{b.mean():6.2f} [{np.percentile(b, 95):5.2f}]")
+            print(
+                f"    {k:3d}  | {a.mean():6.2f} [{np.percentile(a, 95):5.2f}] | "
+                f"{b.mean():6.2f} [{np.percentile(b, 95):5.2f}]"
+            )
         J = model.num_joints
-        for tag, e in (("76-attribute fit vs true joints", rec.joint_err_fit76),
-                       ("16-comp skeleton vs true joints", rec.joint_err_pca16),
-                       ("16-comp skeleton vs its 76-attribute fit", rec.joint_err_pca16_vs_fit)):
+        for tag, e in (
+            ("76-attribute fit vs true joints", rec.joint_err_fit76),
+            ("16-comp skeleton vs true joints", rec.joint_err_pca16),
+            ("16-comp skeleton vs its 76-attribute fit", rec.joint_err_pca16_vs_fit),
+        ):
             ej = e[:, :J] * 1e3
-            print(f"  joint error, {tag}: mean {ej.mean():.2f} mm, p95 {np.percentile(ej, 95):.2f}, "
-                  f"max {ej.max():.1f} (end sites mean {e[:, J:].mean() * 1e3:.2f})")
+            print(
+                f"  joint error, {tag}: mean {ej.mean():.2f} mm, p95 {np.percentile(ej, 95):.2f}, "
+                f"max {ej.max():.1f} (end sites mean {e[:, J:].mean() * 1e3:.2f})"
+            )
         worst = np.argsort(-rec.joint_err_fit76[:, :J].mean(axis=0))[:5]
-        print("  largest 76-fit joint errors: " + ", ".join(
-            f"{model.joint_names[j]} {rec.joint_err_fit76[:, j].mean() * 1e3:.1f}" for j in worst))
+        print(
+            "  largest 76-fit joint errors: "
+            + ", ".join(f"{model.joint_names[j]} {rec.joint_err_fit76[:, j].mean() * 1e3:.1f}" for j in worst)
+        )
         print(f"  closed-form evaluation == Model.forward: max difference {rec.engine_check_mm:.4f} mm")
 
     print(f"\n== {args.samples} prior samples (Model.sample_params(seed)) vs human ranges ==")
@@ -183,17 +203,23 @@ def main(argv: list[str] | None = None) -> int:
         bad = (v < lo) | (v > hi)
         bad_any |= bad
         mh = f" | MakeHuman held-out [{ref[k].min():6.3f}, {ref[k].max():6.3f}]" if ref is not None else ""
-        print(f"  {k:15s} range [{lo:6.3f}, {hi:6.3f}]  samples min {v.min():7.3f} mean {v.mean():7.3f} "
-              f"max {v.max():7.3f}  outside: {int(bad.sum())}{mh}")
+        print(
+            f"  {k:15s} range [{lo:6.3f}, {hi:6.3f}]  samples min {v.min():7.3f} mean {v.mean():7.3f} "
+            f"max {v.max():7.3f}  outside: {int(bad.sum())}{mh}"
+        )
     print(f"  samples outside any range: {int(bad_any.sum())} of {args.samples}")
 
     print("\n== for the correctives trainer ==")
     labels, parts = EV.body_part_labels(model)
-    print("  body-part labels (tools.mh.evaluation.body_part_labels): " + ", ".join(
-        f"{p} {int((labels == i).sum())}" for i, p in enumerate(parts)))
+    print(
+        "  body-part labels (tools.mh.evaluation.body_part_labels): "
+        + ", ".join(f"{p} {int((labels == i).sum())}" for i, p in enumerate(parts))
+    )
     lo, hi = model.arrays["pose_limit_min"], model.arrays["pose_limit_max"]
-    print(f"  pose limits: {model.num_joints} joints x 3 Euler XYZ (rad); e.g. elbow_l X [{lo[17, 0]:.2f}, "
-          f"{hi[17, 0]:.2f}], knee_l X [{lo[67, 0]:.2f}, {hi[67, 0]:.2f}] (see docs/skeleton.md)")
+    print(
+        f"  pose limits: {model.num_joints} joints x 3 Euler XYZ (rad); e.g. elbow_l X [{lo[17, 0]:.2f}, "
+        f"{hi[17, 0]:.2f}], knee_l X [{lo[67, 0]:.2f}, {hi[67, 0]:.2f}] (see docs/skeleton.md)"
+    )
     print(f"\nreport done in {time.time() - t0:.1f}s")
     return 0
 
@@ -203,8 +229,13 @@ def skeleton_markdown(model: Model) -> str:
     t = rest.translations
     R = rest.rotations
     lo, hi = model.arrays["pose_limit_min"], model.arrays["pose_limit_max"]
-    lines = ["| # | joint | parent | location source (MakeHuman) | +Y toward | +X rotation | rest position (m) "
-             "| Z axis | limits X / Y / Z (rad) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        (
+            "| # | joint | parent | location source (MakeHuman) | +Y toward | +X rotation | rest position (m) "
+            "| Z axis | limits X / Y / Z (rad) |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for j, jd in enumerate(SK.JOINTS):
         loc = jd.location
         if jd.name == "root":
@@ -217,15 +248,18 @@ def skeleton_markdown(model: Model) -> str:
             src = f"0.45 `joint-{loc[1]}-ankle` + 0.45 COCO heel + 0.10 `joint-{loc[1]}-foot-1`"
         z = R[j][:, 2]
         lim = " / ".join(f"[{lo[j, c]:.2f}, {hi[j, c]:.2f}]" for c in range(3))
-        lines.append(f"| {j} | `{jd.name}` | {jd.parent or '-'} | {src} | `{jd.target}` | {jd.flexion} | "
-                     f"({t[j, 0]:+.3f}, {t[j, 1]:+.3f}, {t[j, 2]:+.3f}) | "
-                     f"({z[0]:+.2f}, {z[1]:+.2f}, {z[2]:+.2f}) | {lim} |")
+        lines.append(
+            f"| {j} | `{jd.name}` | {jd.parent or '-'} | {src} | `{jd.target}` | {jd.flexion} | "
+            f"({t[j, 0]:+.3f}, {t[j, 1]:+.3f}, {t[j, 2]:+.3f}) | "
+            f"({z[0]:+.2f}, {z[1]:+.2f}, {z[2]:+.2f}) | {lim} |"
+        )
     sites = model.end_site_positions(rest)
     lines += ["", "| end site | parent | location source | position (m) |", "|---|---|---|---|"]
     for e, sd in enumerate(SK.END_SITES):
         p = sites[e]
-        lines.append(f"| `{sd.name}` | `{sd.parent}` | `{sd.location[1]}` ({sd.doc}) | "
-                     f"({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:+.3f}) |")
+        lines.append(
+            f"| `{sd.name}` | `{sd.parent}` | `{sd.location[1]}` ({sd.doc}) | ({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:+.3f}) |"
+        )
     lines += ["", "| # | attribute | kind | group | joints | meaning |", "|---|---|---|---|---|---|"]
     for a, ad in enumerate(SK.ATTRIBUTES):
         lines.append(f"| {a} | `{ad.name}` | {ad.kind} | {ad.group} | {', '.join(ad.joints)} | {ad.doc} |")

@@ -21,24 +21,31 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from atlas_addon.core import model_format as fmt  # noqa: E402
-from atlas_addon.core.model import Model  # noqa: E402
-from atlas_addon.core.testing import make_test_model  # noqa: E402
-from tools.correctives.pipeline import train_correctives, with_correctives  # noqa: E402
-from tools.correctives.reference import ReferenceSettings  # noqa: E402
-from tools.correctives.report import compute_metrics, format_metrics  # noqa: E402
-from tools.correctives.training import TrainSettings  # noqa: E402
+from atlas_addon.core import model_format as fmt
+from atlas_addon.core.model import Model
+from atlas_addon.core.testing import make_test_model
+from tools.correctives.pipeline import train_correctives, with_correctives
+from tools.correctives.reference import ReferenceSettings
+from tools.correctives.report import compute_metrics, format_metrics
+from tools.correctives.training import TrainSettings
 
 
 def summary_metrics(m: dict) -> dict:
     """The compact part of the report stored in the metadata."""
     return {
         "holdout_poses": m["holdout_poses"],
-        "regions": {k: {"lbs_mean_mm": round(v["lbs"]["mean_mm"], 4), "corrected_mean_mm": round(v["corrected"]["mean_mm"], 4),
-                        "lbs_max_mm": round(v["lbs"]["max_mm"], 3), "corrected_max_mm": round(v["corrected"]["max_mm"], 3),
-                        "reduction_pct": round(v["reduction_pct"], 1)} for k, v in m["regions"].items()},
+        "regions": {
+            k: {
+                "lbs_mean_mm": round(v["lbs"]["mean_mm"], 4),
+                "corrected_mean_mm": round(v["corrected"]["mean_mm"], 4),
+                "lbs_max_mm": round(v["lbs"]["max_mm"], 3),
+                "corrected_max_mm": round(v["corrected"]["max_mm"], 3),
+                "reduction_pct": round(v["reduction_pct"], 1),
+            }
+            for k, v in m["regions"].items()
+        },
         "scenarios": m["scenarios"],
         "locality": m["locality"],
         "totals": m["totals"],
@@ -57,11 +64,25 @@ def update_provenance_sidecar(out: Path, meta: dict) -> None:
     prov["sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
     prov["size_bytes"] = out.stat().st_size
     c = meta.get("correctives", {})
-    prov["correctives"] = {k: c[k] for k in ("generator", "date", "model_hash", "data_hash", "num_groups",
-                                             "num_hidden", "num_group_vertices", "reference", "total_seconds")
-                           if k in c}
-    prov["correctives"]["note"] = ("Pose correctives trained by tools/train_correctives.py from the model's own "
-                                   "geometry (no third-party data); see docs/correctives.md.")
+    prov["correctives"] = {
+        k: c[k]
+        for k in (
+            "generator",
+            "date",
+            "model_hash",
+            "data_hash",
+            "num_groups",
+            "num_hidden",
+            "num_group_vertices",
+            "reference",
+            "total_seconds",
+        )
+        if k in c
+    }
+    prov["correctives"]["note"] = (
+        "Pose correctives trained by tools/train_correctives.py from the model's own "
+        "geometry (no third-party data); see docs/correctives.md."
+    )
     side.write_text(json.dumps(prov, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     print(f"[correctives] updated {side.name}")
 
@@ -95,16 +116,26 @@ def main(argv: list[str] | None = None) -> int:
         model = make_test_model(correctives=False, ring=32, rings_per_tube=12)
     else:
         model = Model.from_file(a.model)
-    settings = TrainSettings(seed=a.seed, hidden=a.hidden, num_train=a.num_train, num_holdout=a.num_holdout,
-                             steps=a.steps, batch=a.batch, lr=a.lr, l1=a.l1, l2=a.l2, weights_dtype=a.weights_dtype)
-    ref = ReferenceSettings(method=a.reference, smooth_iterations=a.smooth_iterations,
-                            restore_volume=not a.no_restore_volume)
+    settings = TrainSettings(
+        seed=a.seed,
+        hidden=a.hidden,
+        num_train=a.num_train,
+        num_holdout=a.num_holdout,
+        steps=a.steps,
+        batch=a.batch,
+        lr=a.lr,
+        l1=a.l1,
+        l2=a.l2,
+        weights_dtype=a.weights_dtype,
+    )
+    ref = ReferenceSettings(
+        method=a.reference, smooth_iterations=a.smooth_iterations, restore_volume=not a.no_restore_volume
+    )
     print(f"[correctives] model {model!r}")
     result = train_correctives(model, settings, ref)
     arrays, meta = with_correctives(model, result)
     trained = Model.from_arrays(arrays, meta)
-    metrics = compute_metrics(trained, holdout=result.holdout_poses, max_holdout=a.report_holdout,
-                              log=print)
+    metrics = compute_metrics(trained, holdout=result.holdout_poses, max_holdout=a.report_holdout, log=print)
     print(format_metrics(metrics))
     arrays, meta = with_correctives(model, result, summary_metrics(metrics))
     a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -116,8 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         worst = max(worst, float(np.abs(loaded.correctives.evaluate(pose) - result.stored.evaluate(pose)).max()))
     rest = loaded.correctives.evaluate(np.zeros((loaded.num_joints, 3)))
     size = a.out.stat().st_size
-    print(f"[correctives] wrote {a.out} ({size / 1e6:.2f} MB); loaded network vs training-side stored forward: "
-          f"max {worst:.2e} m; rest pose max |Δ| = {np.abs(rest).max():.1e}")
+    print(
+        f"[correctives] wrote {a.out} ({size / 1e6:.2f} MB); loaded network vs training-side stored forward: "
+        f"max {worst:.2e} m; rest pose max |Δ| = {np.abs(rest).max():.1e}"
+    )
     if a.metrics_json:
         a.metrics_json.write_text(json.dumps(metrics, indent=1, default=float))
     update_provenance_sidecar(a.out, meta)

@@ -9,8 +9,15 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-__all__ = ["bone_order", "write_pose_rotations", "read_pose_rotations", "read_pose_matrices",
-           "write_values", "read_values", "set_rotation_mode"]
+__all__ = [
+    "bone_order",
+    "read_pose_matrices",
+    "read_pose_rotations",
+    "read_values",
+    "set_rotation_mode",
+    "write_pose_rotations",
+    "write_values",
+]
 
 
 def bone_order(armature: bpy.types.Object, joint_names) -> np.ndarray:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["key_points", "read_key_coordinates", "write_key_coordinates", "read_bone_matrices"]
+__all__ = ["key_points", "read_bone_matrices", "read_key_coordinates", "write_key_coordinates"]
 
 
 def key_points(kb):

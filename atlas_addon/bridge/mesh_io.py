@@ -13,8 +13,14 @@ import bpy
 import numpy as np
 
 __all__ = [
-    "create_mesh", "add_shape_keys", "write_shape_key_coordinates", "read_shape_key_coordinates",
-    "set_vertex_groups", "evaluated_vertices", "write_key_values", "read_key_values",
+    "add_shape_keys",
+    "create_mesh",
+    "evaluated_vertices",
+    "read_key_values",
+    "read_shape_key_coordinates",
+    "set_vertex_groups",
+    "write_key_values",
+    "write_shape_key_coordinates",
 ]
 
 
@@ -32,8 +38,14 @@ def _key_points(kb):
     return kb.points if hasattr(kb, "points") else kb.data
 
 
-def create_mesh(name: str, vertices: np.ndarray, sizes: np.ndarray, corners: np.ndarray,
-                uvs: np.ndarray | None = None, smooth: bool = True) -> bpy.types.Mesh:
+def create_mesh(
+    name: str,
+    vertices: np.ndarray,
+    sizes: np.ndarray,
+    corners: np.ndarray,
+    uvs: np.ndarray | None = None,
+    smooth: bool = True,
+) -> bpy.types.Mesh:
     """A new mesh from (V, 3) vertices and polygons given as sizes (P,) and corner vertices (C,)."""
     me = bpy.data.meshes.new(name)
     V = int(vertices.shape[0])

@@ -74,16 +74,16 @@ class CorrectiveNetwork:
         for g in range(hoff.size - 1):
             h0, h1 = hoff[g], hoff[g + 1]
             c = h1 - h0
-            r = rows[bounds[g]:bounds[g + 1]] - h0
-            cc = cols[bounds[g]:bounds[g + 1]]
-            v = vals[bounds[g]:bounds[g + 1]]
+            r = rows[bounds[g] : bounds[g + 1]] - h0
+            cc = cols[bounds[g] : bounds[g + 1]]
+            v = vals[bounds[g] : bounds[g + 1]]
             inputs = np.unique(cc // 6)
             local = np.searchsorted(inputs, cc // 6) * 6 + cc % 6
             w1 = np.zeros((c, 6 * inputs.size))
             np.add.at(w1, (r, local), v)
-            verts = np.asarray(group_vertices[voff[g]:voff[g + 1]], dtype=np.int64)
+            verts = np.asarray(group_vertices[voff[g] : voff[g + 1]], dtype=np.int64)
             n = verts.size
-            w2 = np.asarray(gw[woff:woff + c * n * 3], dtype=np.float32).reshape(c, n * 3)
+            w2 = np.asarray(gw[woff : woff + c * n * 3], dtype=np.float32).reshape(c, n * 3)
             woff += c * n * 3
             joint = -1 if group_joints is None else int(group_joints[g])
             self.groups.append(CorrectiveGroup(inputs, w1, bias[h0:h1].copy(), verts, w2, joint))
@@ -95,8 +95,9 @@ class CorrectiveNetwork:
         for g, grp in enumerate(self.groups):
             for i in grp.inputs:
                 self.groups_of_input[int(i)].append(g)
-        self.active_vertices = (np.unique(np.concatenate([g.vertices for g in self.groups]))
-                                if self.groups else np.zeros(0, dtype=np.int64))
+        self.active_vertices = (
+            np.unique(np.concatenate([g.vertices for g in self.groups])) if self.groups else np.zeros(0, dtype=np.int64)
+        )
 
     def _make_buckets(self):
         """Groups batched by vertex count (padded to the bucket's largest), so a full evaluation is
@@ -120,8 +121,8 @@ class CorrectiveNetwork:
                 grp = self.groups[g]
                 cg, ng = grp.w2.shape[0], grp.vertices.size
                 hid[k, :cg] = self._hidden_start(g) + np.arange(cg)
-                out[k, :3 * ng] = (3 * grp.vertices[:, None] + np.arange(3)).reshape(-1)
-                w2[k, :cg, :3 * ng] = grp.w2
+                out[k, : 3 * ng] = (3 * grp.vertices[:, None] + np.arange(3)).reshape(-1)
+                w2[k, :cg, : 3 * ng] = grp.w2
             buckets.append((hid, out.reshape(-1), w2))
             i = j
         return buckets
@@ -151,11 +152,11 @@ class CorrectiveNetwork:
         if not contribs:
             return np.zeros((V, 3))
         flat = np.bincount(np.concatenate(outs), weights=np.concatenate(contribs), minlength=3 * V + 1)
-        return flat[:3 * V].reshape(V, 3)
+        return flat[: 3 * V].reshape(V, 3)
 
     # ------------------------------------------------------------------
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], num_vertices: int) -> "CorrectiveNetwork | None":
+    def from_arrays(cls, arrays: dict[str, np.ndarray], num_vertices: int) -> CorrectiveNetwork | None:
         if "corrective_feature_joints" not in arrays:
             return None
         return cls(
@@ -212,7 +213,7 @@ class CorrectiveNetwork:
             delta[grp.vertices] += (h.astype(np.float32) @ grp.w2).reshape(-1, 3)
         return delta
 
-    def new_state(self) -> "CorrectiveState":
+    def new_state(self) -> CorrectiveState:
         return CorrectiveState(self)
 
 
@@ -243,8 +244,13 @@ class CorrectiveState:
     def reset(self) -> None:
         self.__init__(self.net)
 
-    def update(self, pose: np.ndarray | None = None, rotations: np.ndarray | None = None,
-               epsilon: float = 0.0, tolerance: float = 0.0) -> bool:
+    def update(
+        self,
+        pose: np.ndarray | None = None,
+        rotations: np.ndarray | None = None,
+        epsilon: float = 0.0,
+        tolerance: float = 0.0,
+    ) -> bool:
         """Bring the offsets up to date with ``pose`` (J, 3) Euler XYZ, or with ``rotations``
         (J, 3, 3) local pose rotation matrices. Feature entries with ``|f| <= epsilon`` are snapped
         to zero (hosts with float32 matrices pass ~1e-6 so a rest pose gives exactly zero). An input
@@ -267,7 +273,7 @@ class CorrectiveState:
         if len(groups) > max(8, len(net.groups) // 4):  # most groups touched: one batched pass is faster
             h_all = net.hidden_all(self.features)
             starts = np.cumsum([0] + [grp.w2.shape[0] for grp in net.groups])
-            new_hidden = [h_all[starts[g]:starts[g + 1]] for g in range(len(net.groups))]
+            new_hidden = [h_all[starts[g] : starts[g + 1]] for g in range(len(net.groups))]
             changed = any(not np.array_equal(a, b) for a, b in zip(new_hidden, self.hidden))
             self.last_groups_recomputed = len(groups)
             if changed:

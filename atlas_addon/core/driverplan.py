@@ -41,9 +41,21 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    "PARAM_PATHS", "MAX_EXPRESSION_LENGTH", "SIMPLE_FUNCTIONS", "VariableSpec", "DriverSpec", "DriverPlan",
-    "plan_drivers", "format_linear", "is_simple_subset", "evaluate_expression", "variable_names",
-    "evaluate_plan", "PARTIAL_PROPERTY", "ATTRIBUTE_PROPERTY", "attribute_path",
+    "ATTRIBUTE_PROPERTY",
+    "MAX_EXPRESSION_LENGTH",
+    "PARAM_PATHS",
+    "PARTIAL_PROPERTY",
+    "SIMPLE_FUNCTIONS",
+    "DriverPlan",
+    "DriverSpec",
+    "VariableSpec",
+    "attribute_path",
+    "evaluate_expression",
+    "evaluate_plan",
+    "format_linear",
+    "is_simple_subset",
+    "plan_drivers",
+    "variable_names",
 ]
 
 # Paths of the parameters on the armature object (props.py defines them).
@@ -78,7 +90,8 @@ class DriverSpec:
     """One driven channel.
 
     ``owner`` is ``"RIG"`` (armature object: pose bones), ``"KEY"`` (the body mesh's shape keys) or
-    ``"KEY_DATA"`` (custom properties of the body's Key: attributes, partial sums). ``index`` is the array index (-1 = scalar).
+    ``"KEY_DATA"`` (custom properties of the body's Key: attributes, partial sums). ``index`` is the array
+    index (-1 = scalar).
     The channel's value is ``constant + Σ coefficients[i] · variables[i]``, passed through ``exp``
     when ``function == "exp"``; ``expression`` is the same thing as Blender text.
     """
@@ -118,6 +131,7 @@ class DriverPlan:
 # ----------------------------------------------------------------------------------------------
 # expression text
 # ----------------------------------------------------------------------------------------------
+
 
 def variable_names(n: int) -> list[str]:
     """Short, unique variable names: a..z, then a0, b0, ... (never a function or constant name)."""
@@ -172,8 +186,21 @@ def _rounding_error(constant: float, coefs: list[float], digits: int, function: 
 # simple-expression subset checker and a reference evaluator (for tests and verification)
 # ----------------------------------------------------------------------------------------------
 
-_ALLOWED_NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Add, ast.Sub, ast.Mult, ast.Div, ast.USub, ast.UAdd,
-                  ast.Constant, ast.Name, ast.Load, ast.Call)
+_ALLOWED_NODES = (
+    ast.Expression,
+    ast.BinOp,
+    ast.UnaryOp,
+    ast.Add,
+    ast.Sub,
+    ast.Mult,
+    ast.Div,
+    ast.USub,
+    ast.UAdd,
+    ast.Constant,
+    ast.Name,
+    ast.Load,
+    ast.Call,
+)
 
 
 def is_simple_subset(expression: str) -> bool:
@@ -188,17 +215,27 @@ def is_simple_subset(expression: str) -> bool:
             return False
         if isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):
             return False
-        if isinstance(node, ast.Call):
-            if not isinstance(node.func, ast.Name) or node.func.id not in SIMPLE_FUNCTIONS or node.keywords:
-                return False
+        if isinstance(node, ast.Call) and (
+            not isinstance(node.func, ast.Name) or node.func.id not in SIMPLE_FUNCTIONS or node.keywords
+        ):
+            return False
     return len(expression) <= MAX_EXPRESSION_LENGTH
 
 
 def evaluate_expression(expression: str, values: dict[str, float]) -> float:
     """Evaluate a simple-subset expression (no Python eval)."""
-    funcs = {"exp": math.exp, "pow": math.pow, "min": min, "max": max, "abs": abs, "sqrt": math.sqrt,
-             "log": math.log, "floor": math.floor, "ceil": math.ceil,
-             "clamp": lambda x, lo=0.0, hi=1.0: min(max(x, lo), hi)}
+    funcs = {
+        "exp": math.exp,
+        "pow": math.pow,
+        "min": min,
+        "max": max,
+        "abs": abs,
+        "sqrt": math.sqrt,
+        "log": math.log,
+        "floor": math.floor,
+        "ceil": math.ceil,
+        "clamp": lambda x, lo=0.0, hi=1.0: min(max(x, lo), hi),
+    }
 
     def ev(n: ast.AST) -> float:
         if isinstance(n, ast.Expression):
@@ -233,13 +270,23 @@ def evaluate_expression(expression: str, values: dict[str, float]) -> float:
 # planning
 # ----------------------------------------------------------------------------------------------
 
+
 class _Builder:
     def __init__(self) -> None:
         self.drivers: list[DriverSpec] = []
         self.partials: list[str] = []
 
-    def channel(self, owner: str, path: str, index: int, constant: float,
-                terms: list[tuple[float, str, str]], function: str, kind: str, joint: int = -1) -> None:
+    def channel(
+        self,
+        owner: str,
+        path: str,
+        index: int,
+        constant: float,
+        terms: list[tuple[float, str, str]],
+        function: str,
+        kind: str,
+        joint: int = -1,
+    ) -> None:
         """terms: (coefficient, source "RIG"/"KEY_DATA", data path). Zero coefficients are dropped."""
         terms = [(float(c), src, p) for c, src, p in terms if abs(c) > _ZERO]
         if abs(constant) <= _ZERO:
@@ -251,8 +298,20 @@ class _Builder:
             names = variable_names(len(terms))
             expr = format_linear(constant, list(zip(coefs, names)), digits, function)
             if len(expr) <= MAX_EXPRESSION_LENGTH:
-                self._add(owner, path, index, expr, names, [(src, p) for _, src, p in terms],
-                          constant, coefs, function, kind, joint, digits)
+                self._add(
+                    owner,
+                    path,
+                    index,
+                    expr,
+                    names,
+                    [(src, p) for _, src, p in terms],
+                    constant,
+                    coefs,
+                    function,
+                    kind,
+                    joint,
+                    digits,
+                )
                 return
         # too long: split the terms into partial sums on the Key datablock
         chunk = 14
@@ -260,15 +319,15 @@ class _Builder:
         for start in range(0, len(terms), chunk):
             prop = PARTIAL_PROPERTY.format(i=len(self.partials))
             self.partials.append(prop)
-            self.channel("KEY_DATA", f'["{prop}"]', -1, 0.0, terms[start:start + chunk], "linear", "partial", joint)
+            self.channel("KEY_DATA", f'["{prop}"]', -1, 0.0, terms[start : start + chunk], "linear", "partial", joint)
             new_terms.append(("KEY_DATA", f'["{prop}"]'))
         names = variable_names(len(new_terms))
         expr = format_linear(constant, [(1.0, n) for n in names], 8, function)
-        self._add(owner, path, index, expr, names, new_terms, constant, [1.0] * len(new_terms), function, kind,
-                  joint, 8)
+        self._add(
+            owner, path, index, expr, names, new_terms, constant, [1.0] * len(new_terms), function, kind, joint, 8
+        )
 
-    def _add(self, owner, path, index, expr, names, sources, constant, coefs, function, kind, joint,
-             digits) -> None:
+    def _add(self, owner, path, index, expr, names, sources, constant, coefs, function, kind, joint, digits) -> None:
         variables = tuple(VariableSpec(n, src, p) for n, (src, p) in zip(names, sources))
         # the coefficients recorded are the ones Blender will actually use (as printed)
         rc = tuple(float(_num(c, digits)) if c not in (1.0, -1.0) else c for c in coefs)
@@ -303,8 +362,15 @@ def plan_drivers(model, mesh_spec=None) -> DriverPlan:
     # --- shape keys
     for key in mesh_spec.shape_keys:
         if key.kind in ("shape", "expression"):
-            b.channel("KEY", _key_path(key.name), -1, 0.0,
-                      [(1.0, "RIG", PARAM_PATHS[key.kind].format(i=key.index))], "linear", key.kind)
+            b.channel(
+                "KEY",
+                _key_path(key.name),
+                -1,
+                0.0,
+                [(1.0, "RIG", PARAM_PATHS[key.kind].format(i=key.index))],
+                "linear",
+                key.kind,
+            )
     J, A, K = model.num_joints, model.num_attributes, model.num_skeleton
     mean = np.asarray(model.skeleton_mean, dtype=np.float64)
     basis = np.asarray(model.skeleton_basis, dtype=np.float64).reshape(K, A)
@@ -340,6 +406,7 @@ def plan_drivers(model, mesh_spec=None) -> DriverPlan:
 # ----------------------------------------------------------------------------------------------
 # reference evaluation of a plan (what Blender will compute), used by tests and diagnostics
 # ----------------------------------------------------------------------------------------------
+
 
 def _output_path(d: DriverSpec) -> str:
     return f"{d.data_path}[{d.index}]" if d.index >= 0 else d.data_path

@@ -42,7 +42,7 @@ class SkeletonState:
 
 
 def similarity_matrices(t: np.ndarray, r: np.ndarray, s: np.ndarray) -> np.ndarray:
-    out = np.zeros(t.shape[:-1] + (4, 4), dtype=np.float64)
+    out = np.zeros((*t.shape[:-1], 4, 4), dtype=np.float64)
     out[..., :3, :3] = r * s[..., None, None]
     out[..., :3, 3] = t
     out[..., 3, 3] = 1.0

@@ -11,7 +11,7 @@ when nothing changed, so the host can skip the write entirely.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

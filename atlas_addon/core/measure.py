@@ -82,8 +82,13 @@ class Measurer:
         self._bottom = np.array(feet or non_root, dtype=np.int64)
         self._shoulders = {c.side: c for c in arm_chains(model)}
         self._arm_paths = {side: self._arm_path(c) for side, c in self._shoulders.items()}
-        self._hips = [j for j in range(J) if {"hip", "thigh", "upleg", "upperleg"} & set(name_tokens(names[j]))
-                      and "twist" not in name_tokens(names[j]) and joint_side(names[j])]
+        self._hips = [
+            j
+            for j in range(J)
+            if {"hip", "thigh", "upleg", "upperleg"} & set(name_tokens(names[j]))
+            and "twist" not in name_tokens(names[j])
+            and joint_side(names[j])
+        ]
         self._cache: OrderedDict[bytes, Measurements] = OrderedDict()
         self._margin_top, self._margin_bottom, self._extent0 = self._calibrate()
 

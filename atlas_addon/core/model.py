@@ -22,7 +22,7 @@ from .params import Params
 from .rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix
 from .skinning import SkinSlots, linear_blend_skinning, skin_matrices
 
-__all__ = ["Model", "Output", "load_model", "default_model_path"]
+__all__ = ["Model", "Output", "default_model_path", "load_model"]
 
 DEFAULT_MODEL_FILENAME = "atlas_default.npz"
 
@@ -93,9 +93,14 @@ class Model:
         np.add.at(self.attribute_translation, (tj, slice(None), ta), tv)
         self.attribute_translation = self.attribute_translation.reshape(J * 3, A)
         self.attribute_scale = np.zeros((J, A))
-        np.add.at(self.attribute_scale, (np.asarray(a["attribute_scale_joints"], dtype=np.int64),
-                                         np.asarray(a["attribute_scale_attributes"], dtype=np.int64)),
-                  np.asarray(a["attribute_scale_weights"], dtype=np.float64))
+        np.add.at(
+            self.attribute_scale,
+            (
+                np.asarray(a["attribute_scale_joints"], dtype=np.int64),
+                np.asarray(a["attribute_scale_attributes"], dtype=np.int64),
+            ),
+            np.asarray(a["attribute_scale_weights"], dtype=np.float64),
+        )
         # expressions (sparse, float32)
         self.expression_names: list[str] = list(metadata.get("expression_names", []))
         if "expression_offsets" in a:
@@ -107,8 +112,9 @@ class Model:
             self._expr_vertices = np.zeros(0, dtype=np.int64)
             self._expr_deltas = np.zeros((0, 3), dtype=np.float32)
         # rest skeleton and inverse bind (paper eq. 6: inverse of T(θ̄, t̄, 0, 0, 0))
-        self.rest = forward_kinematics(self.joint_parents, self.joint_offsets, self.prerotation_matrices,
-                                       np.ones(J), levels=self._levels)
+        self.rest = forward_kinematics(
+            self.joint_parents, self.joint_offsets, self.prerotation_matrices, np.ones(J), levels=self._levels
+        )
         self.joint_rest_matrices = self.rest.matrices
         self.inverse_bind = np.linalg.inv(self.joint_rest_matrices)
         self._skin_slots = SkinSlots(self.skin_indices, self.skin_weights)
@@ -120,10 +126,10 @@ class Model:
             ki = np.asarray(a["keypoint_indices"], dtype=np.int64)
             np.add.at(kp, (ki[0], ki[1]), np.asarray(a["keypoint_weights"], dtype=np.float64))
             self.keypoint_regressor = kp
-            used = np.nonzero(np.any(kp[:, :self.num_vertices] != 0, axis=0))[0]
+            used = np.nonzero(np.any(kp[:, : self.num_vertices] != 0, axis=0))[0]
             self._kp_vertex_cols = used
             self._kp_vertex_weights = np.ascontiguousarray(kp[:, used], dtype=np.float32)
-            self._kp_joint_weights = kp[:, self.num_vertices:]
+            self._kp_joint_weights = kp[:, self.num_vertices :]
         else:
             self.keypoint_regressor = None
         self.end_site_names: list[str] = list(metadata.get("end_site_names", []))
@@ -148,12 +154,12 @@ class Model:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> "Model":
+    def from_arrays(cls, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> Model:
         arrays = {k: v for k, v in arrays.items() if k != "metadata"}
         return cls(arrays, metadata)
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "Model":
+    def from_file(cls, path: str | Path) -> Model:
         path = Path(path)
         arrays = fmt.read_npz(path)
         meta = fmt.parse_metadata(arrays)
@@ -163,7 +169,7 @@ class Model:
             return cls(arrays, meta, path=path)
         except AtlasModelError:
             raise
-        except Exception as exc:  # defensive: a file must never crash the caller
+        except Exception as exc:  # noqa: BLE001 - defensive: a file must never crash the caller
             raise ModelFormatError("<file>", f"could not be interpreted ({type(exc).__name__}: {exc})") from None
 
     def save(self, path: str | Path, compress: bool = True) -> None:
@@ -223,8 +229,10 @@ class Model:
         """(sizes (P,), corner vertices (C,)) of the authored polygons (e.g. quads), or None."""
         if "polygon_sizes" not in self.arrays:
             return None
-        return (np.asarray(self.arrays["polygon_sizes"], dtype=np.int32),
-                np.asarray(self.arrays["polygon_vertices"], dtype=np.int32))
+        return (
+            np.asarray(self.arrays["polygon_sizes"], dtype=np.int32),
+            np.asarray(self.arrays["polygon_vertices"], dtype=np.int32),
+        )
 
     @property
     def polygon_uvs(self) -> np.ndarray | None:
@@ -235,8 +243,9 @@ class Model:
         """(vertex, joint, attribute) mirror permutations, or None."""
         if "vertex_mirror" not in self.arrays:
             return None
-        return tuple(np.asarray(self.arrays[k], dtype=np.int64)
-                     for k in ("vertex_mirror", "joint_mirror", "attribute_mirror"))  # type: ignore[return-value]
+        return tuple(
+            np.asarray(self.arrays[k], dtype=np.int64) for k in ("vertex_mirror", "joint_mirror", "attribute_mirror")
+        )  # type: ignore[return-value]
 
     def expression_delta(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """(vertex indices, (n, 3) float32 deltas) of one expression."""
@@ -259,9 +268,11 @@ class Model:
         k = fmt.hand_key(side, "joints")
         if k not in self.arrays:
             return None
-        return (np.asarray(self.arrays[k], dtype=np.int64),
-                np.asarray(self.arrays[fmt.hand_key(side, "mean")], dtype=np.float64),
-                np.asarray(self.arrays[fmt.hand_key(side, "components")], dtype=np.float64))
+        return (
+            np.asarray(self.arrays[k], dtype=np.int64),
+            np.asarray(self.arrays[fmt.hand_key(side, "mean")], dtype=np.float64),
+            np.asarray(self.arrays[fmt.hand_key(side, "components")], dtype=np.float64),
+        )
 
     def apply_hand_pca(self, params: Params, side: str, coefficients: np.ndarray) -> Params:
         """Copy of ``params`` whose ``side`` hand joints take the pose mean + coefficients · components."""
@@ -286,8 +297,9 @@ class Model:
             out[name] = Params(
                 skeleton=np.asarray(self.arrays["preset_skeleton"][i], dtype=np.float64),
                 shape=np.asarray(self.arrays["preset_shape"][i], dtype=np.float64),
-                skeletal_attributes=(np.zeros(self.num_attributes) if attrs is None
-                                     else np.asarray(attrs[i], dtype=np.float64)),
+                skeletal_attributes=(
+                    np.zeros(self.num_attributes) if attrs is None else np.asarray(attrs[i], dtype=np.float64)
+                ),
             )
         return out
 
@@ -323,8 +335,14 @@ class Model:
         dt, log2s = self.local_skeleton(ell)
         rot = self.prerotation_matrices @ euler_xyz_to_matrix(p.pose)
         return forward_kinematics(
-            self.joint_parents, self.joint_offsets + dt, rot, np.exp2(log2s),
-            euler_xyz_to_matrix(p.global_rotation), p.global_translation, levels=self._levels)
+            self.joint_parents,
+            self.joint_offsets + dt,
+            rot,
+            np.exp2(log2s),
+            euler_xyz_to_matrix(p.global_rotation),
+            p.global_translation,
+            levels=self._levels,
+        )
 
     def rest_surface(self, params: Params, correctives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """X̃ (V, 3) float32 in the template frame, and the corrective offsets (or None)."""
@@ -346,8 +364,7 @@ class Model:
         return x, delta
 
     def skin(self, rest_vertices: np.ndarray, state: SkeletonState) -> np.ndarray:
-        return linear_blend_skinning(rest_vertices, skin_matrices(state.matrices, self.inverse_bind),
-                                     self._skin_slots)
+        return linear_blend_skinning(rest_vertices, skin_matrices(state.matrices, self.inverse_bind), self._skin_slots)
 
     def regress_keypoints(self, vertices: np.ndarray, joint_positions: np.ndarray) -> np.ndarray | None:
         if self.keypoint_regressor is None:
@@ -376,7 +393,8 @@ class Model:
         """World positions (Y, 3) of the end sites for a skeleton state."""
         p = self.end_site_parents
         return state.translations[p] + state.scales[p, None] * np.einsum(
-            "nij,nj->ni", state.rotations[p], self.end_site_offsets)
+            "nij,nj->ni", state.rotations[p], self.end_site_offsets
+        )
 
     def rest_joint_matrices_for(self, params: Params) -> np.ndarray:
         """World matrices of the shaped skeleton with zero pose and no global transform."""
@@ -387,9 +405,11 @@ class Model:
         return self.skeleton(p).matrices
 
     def __repr__(self) -> str:
-        return (f"<ATLAS Model {self.name!r}: V={self.num_vertices} J={self.num_joints} S={self.num_shape} "
-                f"E={self.num_expression} K={self.num_skeleton} A={self.num_attributes}"
-                f"{' correctives' if self.has_correctives else ''}>")
+        return (
+            f"<ATLAS Model {self.name!r}: V={self.num_vertices} J={self.num_joints} S={self.num_shape} "
+            f"E={self.num_expression} K={self.num_skeleton} A={self.num_attributes}"
+            f"{' correctives' if self.has_correctives else ''}>"
+        )
 
 
 # ---------------------------------------------------------------------- loading with a cache
@@ -404,7 +424,8 @@ def load_model(path: str | Path | None = None, cache: bool = True) -> Model:
         if not path.is_file():
             raise DefaultModelMissingError(
                 f"the built-in default model is not installed ({path}); build it with "
-                "'python tools/build_default_model.py' or pass the path of an ATLAS model file")
+                "'python tools/build_default_model.py' or pass the path of an ATLAS model file"
+            )
     path = Path(path).resolve()
     if not cache:
         return Model.from_file(path)
@@ -420,4 +441,3 @@ def load_model(path: str | Path | None = None, cache: bool = True) -> Model:
         with _CACHE_LOCK:
             _CACHE[key] = model
     return model
-

@@ -65,7 +65,9 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("faces", "core", INT, ("F", 3), doc="triangles, counter-clockwise seen from outside"),
     KeySpec("joint_parents", "core", INT, ("J",), doc="parent index, -1 = world; parents precede children"),
     KeySpec("joint_offsets", "core", FLOAT, ("J", 3), doc="rest offset t̄ of the joint in its parent frame (m)"),
-    KeySpec("joint_prerotations", "core", FLOAT, ("J", 4), doc="rest rotation R(θ̄) relative to parent, quaternion xyzw"),
+    KeySpec(
+        "joint_prerotations", "core", FLOAT, ("J", 4), doc="rest rotation R(θ̄) relative to parent, quaternion xyzw"
+    ),
     KeySpec("skin_indices", "core", INT, ("V", "I"), doc="joint index per influence"),
     KeySpec("skin_weights", "core", FLOAT, ("V", "I"), doc="LBS weights, rows sum to 1, unused slots 0"),
     KeySpec("shape_basis", "core", FLOAT, ("S", "V", 3), doc="surface shape components S_n (m per unit coefficient)"),
@@ -73,7 +75,9 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("skeleton_basis", "core", FLOAT, ("K", "A"), doc="skeletal components K_n"),
     KeySpec("attribute_translation_joints", "core", INT, ("t",), doc="joint moved by a length attribute"),
     KeySpec("attribute_translation_attributes", "core", INT, ("t",), doc="attribute index"),
-    KeySpec("attribute_translation_vectors", "core", FLOAT, ("t", 3), doc="translation per unit attribute, parent frame (m)"),
+    KeySpec(
+        "attribute_translation_vectors", "core", FLOAT, ("t", 3), doc="translation per unit attribute, parent frame (m)"
+    ),
     KeySpec("attribute_scale_joints", "core", INT, ("u",), doc="joint whose local space a scale attribute scales"),
     KeySpec("attribute_scale_attributes", "core", INT, ("u",), doc="attribute index"),
     KeySpec("attribute_scale_weights", "core", FLOAT, ("u",), doc="log2 scale per unit attribute"),
@@ -83,14 +87,26 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("expression_deltas", "expressions", FLOAT, ("n", 3), doc="expression blend-shape deltas F_m (m)"),
     # --- pose correctives -------------------------------------------------------------------
     KeySpec("corrective_feature_joints", "correctives", INT, ("fj",), doc="joints whose 6D feature is input, in order"),
-    KeySpec("corrective_layer1_indices", "correctives", INT, (2, "l"), doc="[hidden row; feature column] of each weight"),
+    KeySpec(
+        "corrective_layer1_indices", "correctives", INT, (2, "l"), doc="[hidden row; feature column] of each weight"
+    ),
     KeySpec("corrective_layer1_weights", "correctives", FLOAT, ("l",), doc="first (sparse) layer weights"),
     KeySpec("corrective_layer1_bias", "correctives", FLOAT, ("h",), optional=True, doc="first layer bias (default 0)"),
     KeySpec("corrective_group_hidden_offsets", "correctives", INT, ("g1",), doc="G+1 offsets: hidden units of group g"),
-    KeySpec("corrective_group_vertex_offsets", "correctives", INT, ("g1",), doc="G+1 offsets into corrective_group_vertices"),
+    KeySpec(
+        "corrective_group_vertex_offsets", "correctives", INT, ("g1",), doc="G+1 offsets into corrective_group_vertices"
+    ),
     KeySpec("corrective_group_vertices", "correctives", INT, ("m",), doc="vertices written by each group"),
-    KeySpec("corrective_group_weights", "correctives", FLOAT, ("w",), doc="second layer, per group (c_g, n_g, 3) row-major, concatenated (m)"),
-    KeySpec("corrective_group_joints", "correctives", INT, ("g",), optional=True, doc="joint a group belongs to, -1 none"),
+    KeySpec(
+        "corrective_group_weights",
+        "correctives",
+        FLOAT,
+        ("w",),
+        doc="second layer, per group (c_g, n_g, 3) row-major, concatenated (m)",
+    ),
+    KeySpec(
+        "corrective_group_joints", "correctives", INT, ("g",), optional=True, doc="joint a group belongs to, -1 none"
+    ),
     # --- keypoint regressor -----------------------------------------------------------------
     KeySpec("keypoint_indices", "keypoints", INT, (2, "z"), doc="[keypoint; column in V vertices then J joints]"),
     KeySpec("keypoint_weights", "keypoints", FLOAT, ("z",), doc="regressor weights"),
@@ -108,7 +124,9 @@ KEYS: tuple[KeySpec, ...] = (
     # --- presets ----------------------------------------------------------------------------
     KeySpec("preset_skeleton", "presets", FLOAT, ("r", "K"), doc="skeleton latents of each preset"),
     KeySpec("preset_shape", "presets", FLOAT, ("r", "S"), doc="shape latents of each preset"),
-    KeySpec("preset_attributes", "presets", FLOAT, ("r", "A"), optional=True, doc="direct attribute offsets of each preset"),
+    KeySpec(
+        "preset_attributes", "presets", FLOAT, ("r", "A"), optional=True, doc="direct attribute offsets of each preset"
+    ),
     # --- end sites --------------------------------------------------------------------------
     KeySpec("end_site_parents", "end_sites", INT, ("y",), doc="joint an end site hangs from"),
     KeySpec("end_site_offsets", "end_sites", FLOAT, ("y", 3), doc="rest offset in that joint's frame (m)"),
@@ -126,8 +144,17 @@ _LOD_NAME = re.compile(r"^[a-z0-9_]+$")
 KEY_BY_NAME = {k.name: k for k in KEYS}
 BLOCKS = tuple(dict.fromkeys(k.block for k in KEYS))
 
-REQUIRED_METADATA = ("format", "format_version", "name", "units", "axes", "license", "joint_names",
-                     "attribute_names", "attribute_kinds")
+REQUIRED_METADATA = (
+    "format",
+    "format_version",
+    "name",
+    "units",
+    "axes",
+    "license",
+    "joint_names",
+    "attribute_names",
+    "attribute_kinds",
+)
 
 
 def hand_key(side: str, what: str) -> str:
@@ -141,6 +168,7 @@ def lod_key(name: str, what: str) -> str:
 # ------------------------------------------------------------------------------------------------
 # reading
 # ------------------------------------------------------------------------------------------------
+
 
 def read_npz(path: str | Path) -> dict[str, np.ndarray]:
     """Read every member of an npz file without ever unpickling. Raises typed format errors."""
@@ -167,7 +195,7 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
                     if "pickle" in str(exc).lower() or "object" in str(exc).lower():
                         raise PickledDataError(key, "holds a pickled object array; refused (never unpickled)") from None
                     raise ModelFormatError(key, f"unreadable .npy member: {exc}") from None
-                except Exception as exc:  # corrupt member
+                except Exception as exc:  # noqa: BLE001 - corrupt member
                     raise ModelFormatError(key, f"unreadable .npy member: {exc}") from None
                 if arr.dtype.hasobject:
                     raise PickledDataError(key, "object dtype is not allowed")
@@ -196,6 +224,7 @@ def parse_metadata(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
 # validation
 # ------------------------------------------------------------------------------------------------
 
+
 def _dtype_name(arr: np.ndarray) -> str:
     if arr.dtype.kind == "U":
         return "unicode"
@@ -217,7 +246,8 @@ def _bind(key: str, arr: np.ndarray, shape: tuple[str | int, ...], sizes: dict[s
         elif want in sizes:
             if got != sizes[want]:
                 raise ShapeMismatchError(
-                    key, f"axis {axis} ({want}) is {got} but other arrays give {want} = {sizes[want]}")
+                    key, f"axis {axis} ({want}) is {got} but other arrays give {want} = {sizes[want]}"
+                )
         else:
             sizes[want] = got
 
@@ -268,8 +298,9 @@ def templated_keys(meta: dict) -> dict[str, KeySpec]:
         blk = f"hand_pca_{side}"
         specs[hand_key(side, "joints")] = KeySpec(hand_key(side, "joints"), blk, INT, (f"hj_{side}",))
         specs[hand_key(side, "mean")] = KeySpec(hand_key(side, "mean"), blk, FLOAT, (f"hd_{side}",))
-        specs[hand_key(side, "components")] = KeySpec(hand_key(side, "components"), blk, FLOAT,
-                                                     (f"hc_{side}", f"hd_{side}"))
+        specs[hand_key(side, "components")] = KeySpec(
+            hand_key(side, "components"), blk, FLOAT, (f"hc_{side}", f"hd_{side}")
+        )
     lods = meta.get("lod_names", [])
     if not isinstance(lods, list) or not all(isinstance(n, str) and _LOD_NAME.match(n) for n in lods):
         raise MetadataError("metadata.lod_names", "must be a list of lower-case identifiers [a-z0-9_]")
@@ -295,13 +326,15 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
     if meta["format"] != FORMAT_NAME:
         raise MetadataError("metadata.format", f"expected {FORMAT_NAME!r}, got {meta['format']!r}")
     if not isinstance(meta["format_version"], int) or meta["format_version"] > FORMAT_VERSION:
-        raise MetadataError("metadata.format_version",
-                            f"unsupported version {meta['format_version']!r} (this reader knows <= {FORMAT_VERSION})")
+        raise MetadataError(
+            "metadata.format_version",
+            f"unsupported version {meta['format_version']!r} (this reader knows <= {FORMAT_VERSION})",
+        )
     if meta["units"] != "m":
         raise MetadataError("metadata.units", f"must be 'm' (metres), got {meta['units']!r}")
     axes = meta["axes"]
     if not isinstance(axes, dict) or axes.get("up") != "+Z" or axes.get("forward") != "-Y":
-        raise MetadataError("metadata.axes", "must be {\"up\": \"+Z\", \"forward\": \"-Y\"} (Blender axes)")
+        raise MetadataError("metadata.axes", 'must be {"up": "+Z", "forward": "-Y"} (Blender axes)')
 
     specs = dict(KEY_BY_NAME)
     specs.update(templated_keys(meta))
@@ -328,12 +361,14 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
         if spec.name != "metadata":
             _bind(spec.name, arr, spec.shape, sizes)
             _check_finite(spec.name, arr)
-    V, F, J, I = sizes["V"], sizes["F"], sizes["J"], sizes["I"]
+    V, J, n_influences = sizes["V"], sizes["J"], sizes["I"]
     A, K, S = sizes["A"], sizes["K"], sizes["S"]
     if V == 0 or J == 0:
         raise ShapeMismatchError("template", "a model needs at least one vertex and one joint")
-    if not 1 <= I <= MAX_INFLUENCES:
-        raise ShapeMismatchError("skin_indices", f"influences per vertex must be 1..{MAX_INFLUENCES}, got {I}")
+    if not 1 <= n_influences <= MAX_INFLUENCES:
+        raise ShapeMismatchError(
+            "skin_indices", f"influences per vertex must be 1..{MAX_INFLUENCES}, got {n_influences}"
+        )
 
     # --- metadata names against arrays
     _meta_list(meta, "joint_names", J)
@@ -355,8 +390,9 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
         raise TopologyError("joint_parents", "joint 0 must be a root (parent -1)")
     if np.any(parents < -1) or np.any(parents >= idx):
         bad = int(np.nonzero((parents < -1) | (parents >= idx))[0][0])
-        raise TopologyError("joint_parents",
-                            f"joint {bad} has parent {int(parents[bad])}: parents must precede children (-1 = world)")
+        raise TopologyError(
+            "joint_parents", f"joint {bad} has parent {int(parents[bad])}: parents must precede children (-1 = world)"
+        )
     qn = np.linalg.norm(arrays["joint_prerotations"].astype(np.float64), axis=1)
     if np.any(np.abs(qn - 1.0) > 1e-3):
         raise ShapeMismatchError("joint_prerotations", "quaternions must have unit norm (tolerance 1e-3)")
@@ -379,8 +415,10 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
         want = "length" if table == "translation" else "scale"
         for a in np.unique(arrays[attrs_key]):
             if kinds[int(a)] != want:
-                raise MetadataError("metadata.attribute_kinds",
-                                    f"attribute {int(a)} appears in the {table} table but is a '{kinds[int(a)]}' attribute")
+                raise MetadataError(
+                    "metadata.attribute_kinds",
+                    f"attribute {int(a)} appears in the {table} table but is a '{kinds[int(a)]}' attribute",
+                )
 
     # --- optional blocks
     if "expression_offsets" in arrays:
@@ -405,8 +443,9 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
         _check_range("corrective_group_vertices", arrays["corrective_group_vertices"], 0, V)
         expect_w = int(np.sum(np.diff(hoff) * np.diff(voff) * 3))
         if arrays["corrective_group_weights"].size != expect_w:
-            raise ShapeMismatchError("corrective_group_weights",
-                                     f"length {arrays['corrective_group_weights'].size}, groups need {expect_w}")
+            raise ShapeMismatchError(
+                "corrective_group_weights", f"length {arrays['corrective_group_weights'].size}, groups need {expect_w}"
+            )
         if "corrective_layer1_bias" in arrays and arrays["corrective_layer1_bias"].size != H:
             raise ShapeMismatchError("corrective_layer1_bias", f"length must be the hidden size {H}")
         if "corrective_group_joints" in arrays:
@@ -415,7 +454,7 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
                 raise ShapeMismatchError("corrective_group_joints", f"length must be the group count {G}")
             _check_range("corrective_group_joints", gj, -1, J)
         for g in range(G):
-            verts = arrays["corrective_group_vertices"][voff[g]:voff[g + 1]]
+            verts = arrays["corrective_group_vertices"][voff[g] : voff[g + 1]]
             if np.unique(verts).size != verts.size:
                 raise IndexRangeError("corrective_group_vertices", f"group {g} lists a vertex twice")
     if "keypoint_indices" in arrays:
@@ -450,9 +489,8 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
     if "end_site_parents" in arrays:
         _check_range("end_site_parents", arrays["end_site_parents"], 0, J)
         _meta_list(meta, "end_site_names", sizes["y"])
-    if "pose_limit_min" in arrays:
-        if np.any(arrays["pose_limit_min"] > arrays["pose_limit_max"]):
-            raise ShapeMismatchError("pose_limit_min", "must not exceed pose_limit_max")
+    if "pose_limit_min" in arrays and np.any(arrays["pose_limit_min"] > arrays["pose_limit_max"]):
+        raise ShapeMismatchError("pose_limit_min", "must not exceed pose_limit_max")
     for side in HAND_SIDES:
         jk = hand_key(side, "joints")
         if jk in arrays:
@@ -471,6 +509,7 @@ def validate(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) 
 # ------------------------------------------------------------------------------------------------
 # writing
 # ------------------------------------------------------------------------------------------------
+
 
 def metadata_array(meta: dict[str, Any]) -> np.ndarray:
     return np.array(json.dumps(meta, ensure_ascii=False, sort_keys=True, indent=1))

@@ -65,7 +65,7 @@ class Params:
 
     # ------------------------------------------------------------------
     @classmethod
-    def zeros(cls, model: Any) -> "Params":
+    def zeros(cls, model: Any) -> Params:
         return cls(
             shape=np.zeros(model.num_shape),
             expression=np.zeros(model.num_expression),
@@ -74,8 +74,9 @@ class Params:
             pose=np.zeros((model.num_joints, 3)),
         )
 
-    def resolved(self, model: Any) -> "Params":
+    def resolved(self, model: Any) -> Params:
         """Full-size copy for ``model`` (zero padded). Raises :class:`ParamsError` if too long."""
+
         def pad(name: str, v: np.ndarray, n: int) -> np.ndarray:
             if v.size > n:
                 raise ParamsError(f"{name} has {v.size} entries but the model has {n}")
@@ -98,14 +99,14 @@ class Params:
             global_translation=self.global_translation.copy(),
         )
 
-    def copy(self) -> "Params":
+    def copy(self) -> Params:
         return Params(**{f.name: np.array(getattr(self, f.name), copy=True) for f in fields(self)})
 
     def to_dict(self) -> dict[str, list]:
         return {f.name: np.asarray(getattr(self, f.name)).tolist() for f in fields(self)}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Params":
+    def from_dict(cls, data: dict[str, Any]) -> Params:
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
@@ -122,16 +123,20 @@ class Params:
             h.update(a.tobytes())
         return h.hexdigest()
 
-    def allclose(self, other: "Params", atol: float = 1e-9) -> bool:
+    def allclose(self, other: Params, atol: float = 1e-9) -> bool:
         for f in fields(self):
             a, b = np.asarray(getattr(self, f.name)), np.asarray(getattr(other, f.name))
             n = max(a.shape[0] if a.ndim else 0, b.shape[0] if b.ndim else 0)
             if a.ndim == 2 or b.ndim == 2:
-                aa = np.zeros((n, 3)); aa[: a.shape[0]] = a.reshape(-1, 3)
-                bb = np.zeros((n, 3)); bb[: b.shape[0]] = b.reshape(-1, 3)
+                aa = np.zeros((n, 3))
+                aa[: a.shape[0]] = a.reshape(-1, 3)
+                bb = np.zeros((n, 3))
+                bb[: b.shape[0]] = b.reshape(-1, 3)
             else:
-                aa = np.zeros(n); aa[: a.size] = a
-                bb = np.zeros(n); bb[: b.size] = b
+                aa = np.zeros(n)
+                aa[: a.size] = a
+                bb = np.zeros(n)
+                bb[: b.size] = b
             if not np.allclose(aa, bb, atol=atol):
                 return False
         return True

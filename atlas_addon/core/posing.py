@@ -49,8 +49,9 @@ def local_pose_matrices(posed: np.ndarray, rest_relative_inv: np.ndarray, parent
     return rest_relative_inv @ rel
 
 
-def local_rotations(posed: np.ndarray, rest: np.ndarray, parents: np.ndarray,
-                    rest_relative_inv: np.ndarray | None = None) -> np.ndarray:
+def local_rotations(
+    posed: np.ndarray, rest: np.ndarray, parents: np.ndarray, rest_relative_inv: np.ndarray | None = None
+) -> np.ndarray:
     """Local pose rotations ``R(θ_j)`` (J, 3, 3) from posed and rest joint matrices."""
     if rest_relative_inv is None:
         rest_relative_inv = _inv_sim(relative_rest(rest, parents))

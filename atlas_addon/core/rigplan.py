@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -37,14 +38,39 @@ from .params import Params
 from .rotation import matrix_to_euler_xyz
 
 __all__ = [
-    "BONE_COLLECTIONS", "CORRECTIVE_KEY", "BASIS_KEY", "EXPRESSION_GROUPS",
-    "SHAPE_RANGE", "SHAPE_SOFT_RANGE", "EXPRESSION_RANGE", "LATENT_RANGE", "LATENT_SOFT_RANGE",
-    "ATTRIBUTE_RANGE", "ATTRIBUTE_SOFT_RANGE",
-    "BoneSpec", "ShapeKeySpec", "ModifierSpec", "MeshSpec", "ParamLayout", "RigPlan",
-    "plan_rig", "plan_bones", "plan_mesh", "param_layout", "rig_fingerprint",
-    "joint_side", "joint_region", "expression_group", "name_tokens",
-    "ArmChain", "arm_chains", "pose_preset", "POSE_PRESETS",
-    "mesh_topology", "vertex_group_weights", "shape_key_coordinates",
+    "ATTRIBUTE_RANGE",
+    "ATTRIBUTE_SOFT_RANGE",
+    "BASIS_KEY",
+    "BONE_COLLECTIONS",
+    "CORRECTIVE_KEY",
+    "EXPRESSION_GROUPS",
+    "EXPRESSION_RANGE",
+    "LATENT_RANGE",
+    "LATENT_SOFT_RANGE",
+    "POSE_PRESETS",
+    "SHAPE_RANGE",
+    "SHAPE_SOFT_RANGE",
+    "ArmChain",
+    "BoneSpec",
+    "MeshSpec",
+    "ModifierSpec",
+    "ParamLayout",
+    "RigPlan",
+    "ShapeKeySpec",
+    "arm_chains",
+    "expression_group",
+    "joint_region",
+    "joint_side",
+    "mesh_topology",
+    "name_tokens",
+    "param_layout",
+    "plan_bones",
+    "plan_mesh",
+    "plan_rig",
+    "pose_preset",
+    "rig_fingerprint",
+    "shape_key_coordinates",
+    "vertex_group_weights",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -101,12 +127,53 @@ def joint_side(name: str) -> str:
 _REGION_WORDS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("face", ("jaw", "eye", "tongue", "teeth", "brow", "lip", "nose", "cheek", "mouth", "chin", "eyelid", "ear")),
     ("hands", ("thumb", "index", "middle", "ring", "pinky", "finger", "meta", "metacarpal", "palm", "carpal")),
-    ("arms", ("clavicle", "scapula", "shoulder", "upperarm", "uparm", "elbow", "forearm", "lowarm", "wrist",
-              "arm", "hand", "humerus", "radius", "ulna")),
-    ("legs", ("hip", "thigh", "upleg", "upperleg", "knee", "lowleg", "lowerleg", "shin", "calf", "ankle",
-              "talocrural", "subtalar", "ball", "foot", "toe", "heel", "leg", "femur", "tibia")),
-    ("torso", ("root", "pelvis", "spine", "chest", "neck", "head", "torso", "hips", "abdomen", "body",
-               "world", "waist")),
+    (
+        "arms",
+        (
+            "clavicle",
+            "scapula",
+            "shoulder",
+            "upperarm",
+            "uparm",
+            "elbow",
+            "forearm",
+            "lowarm",
+            "wrist",
+            "arm",
+            "hand",
+            "humerus",
+            "radius",
+            "ulna",
+        ),
+    ),
+    (
+        "legs",
+        (
+            "hip",
+            "thigh",
+            "upleg",
+            "upperleg",
+            "knee",
+            "lowleg",
+            "lowerleg",
+            "shin",
+            "calf",
+            "ankle",
+            "talocrural",
+            "subtalar",
+            "ball",
+            "foot",
+            "toe",
+            "heel",
+            "leg",
+            "femur",
+            "tibia",
+        ),
+    ),
+    (
+        "torso",
+        ("root", "pelvis", "spine", "chest", "neck", "head", "torso", "hips", "abdomen", "body", "world", "waist"),
+    ),
 )
 
 
@@ -137,8 +204,27 @@ _EXPR_RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("eyes", ("eye", "blink", "squint", "wide", "eyelid", "lid", "look")),
     ("jaw", ("jaw", "chin")),
     ("cheeks/nose", ("cheek", "nose", "sneer", "nostril", "puff")),
-    ("mouth", ("mouth", "lip", "lips", "smile", "frown", "pucker", "funnel", "dimple", "press", "roll",
-               "shrug", "stretch", "upper", "lower", "close", "kiss")),
+    (
+        "mouth",
+        (
+            "mouth",
+            "lip",
+            "lips",
+            "smile",
+            "frown",
+            "pucker",
+            "funnel",
+            "dimple",
+            "press",
+            "roll",
+            "shrug",
+            "stretch",
+            "upper",
+            "lower",
+            "close",
+            "kiss",
+        ),
+    ),
 )
 
 
@@ -161,6 +247,7 @@ def expression_group(name: str) -> str:
 # ----------------------------------------------------------------------------------------------
 # plan data
 # ----------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class BoneSpec:
@@ -278,6 +365,7 @@ class RigPlan:
 # planning
 # ----------------------------------------------------------------------------------------------
 
+
 def rig_fingerprint(model) -> str:
     """Hash of everything the rig and its drivers are built from (joints, rest frames, attribute
     tables, bases' sizes, names). A character whose stored fingerprint differs from its model's was
@@ -357,10 +445,19 @@ def plan_bones(model) -> tuple[BoneSpec, ...]:
         m[:3, :3] = rest[j, :3, :3]
         m[:3, 3] = rest[j, :3, 3]
         p = int(parents[j])
-        bones.append(BoneSpec(
-            index=j, name=names[j], parent=names[p] if p >= 0 else None, parent_index=p, matrix=m,
-            length=float(lengths[j]), collection=collections[j], side=joint_side(names[j]),
-            length_from=length_from[j]))
+        bones.append(
+            BoneSpec(
+                index=j,
+                name=names[j],
+                parent=names[p] if p >= 0 else None,
+                parent_index=p,
+                matrix=m,
+                length=float(lengths[j]),
+                collection=collections[j],
+                side=joint_side(names[j]),
+                length_from=length_from[j],
+            )
+        )
     return tuple(bones)
 
 
@@ -414,9 +511,18 @@ def plan_mesh(model, name: str = "ATLAS_body", layout: ParamLayout | None = None
         has_uvs=polys is not None and model.polygon_uvs is not None,
         vertex_groups=tuple(model.joint_names),
         shape_keys=tuple(shape_keys),
-        modifiers=(ModifierSpec("ATLAS_armature", "ARMATURE", {
-            "use_deform_preserve_volume": False, "use_vertex_groups": True, "use_bone_envelopes": False,
-            "use_multi_modifier": False}),),
+        modifiers=(
+            ModifierSpec(
+                "ATLAS_armature",
+                "ARMATURE",
+                {
+                    "use_deform_preserve_volume": False,
+                    "use_vertex_groups": True,
+                    "use_bone_envelopes": False,
+                    "use_multi_modifier": False,
+                },
+            ),
+        ),
         smooth=True,
     )
 
@@ -439,6 +545,7 @@ def plan_rig(model, name: str = "ATLAS") -> RigPlan:
 # bulk data for the mesh (the bridge writes these with foreach_set)
 # ----------------------------------------------------------------------------------------------
 
+
 def mesh_topology(model) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """(polygon sizes (P,) int32, corner vertices (C,) int32, corner UVs (C, 2) float32 or None)."""
     polys = model.polygons
@@ -458,7 +565,7 @@ def vertex_group_weights(model) -> list[tuple[np.ndarray, np.ndarray]]:
     order = np.argsort(joints, kind="stable")
     verts, joints, weights = verts[order], joints[order], weights[order]
     bounds = np.searchsorted(joints, np.arange(model.num_joints + 1))
-    return [(verts[bounds[j]:bounds[j + 1]], weights[bounds[j]:bounds[j + 1]]) for j in range(model.num_joints)]
+    return [(verts[bounds[j] : bounds[j + 1]], weights[bounds[j] : bounds[j + 1]]) for j in range(model.num_joints)]
 
 
 def shape_key_coordinates(model, spec: ShapeKeySpec) -> np.ndarray:
@@ -475,6 +582,7 @@ def shape_key_coordinates(model, spec: ShapeKeySpec) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 # arm chains and pose presets
 # ----------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class ArmChain:

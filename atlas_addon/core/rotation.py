@@ -15,14 +15,14 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "axis_angle_to_matrix",
     "euler_xyz_to_matrix",
     "matrix_to_euler_xyz",
-    "quat_xyzw_to_matrix",
     "matrix_to_quat_xyzw",
+    "orthonormalize",
+    "quat_xyzw_to_matrix",
     "rot6d",
     "rot6d_feature",
-    "axis_angle_to_matrix",
-    "orthonormalize",
 ]
 
 
@@ -31,7 +31,7 @@ def euler_xyz_to_matrix(euler: np.ndarray) -> np.ndarray:
     e = np.asarray(euler, dtype=np.float64)
     cx, cy, cz = np.cos(e[..., 0]), np.cos(e[..., 1]), np.cos(e[..., 2])
     sx, sy, sz = np.sin(e[..., 0]), np.sin(e[..., 1]), np.sin(e[..., 2])
-    out = np.empty(e.shape[:-1] + (3, 3), dtype=np.float64)
+    out = np.empty((*e.shape[:-1], 3, 3), dtype=np.float64)
     out[..., 0, 0] = cz * cy
     out[..., 0, 1] = cz * sy * sx - sz * cx
     out[..., 0, 2] = cz * sy * cx + sz * sx
@@ -61,7 +61,7 @@ def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(q.shape[:-1] + (3, 3), dtype=np.float64)
+    out = np.empty((*q.shape[:-1], 3, 3), dtype=np.float64)
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)
     out[..., 0, 1] = 2 * (x * y - z * w)
     out[..., 0, 2] = 2 * (x * z + y * w)
@@ -111,7 +111,7 @@ def matrix_to_quat_xyzw(mat: np.ndarray) -> np.ndarray:
         if q[3] < 0:
             q = -q
         out[i] = q / np.linalg.norm(q)
-    return out.reshape(batch + (4,))
+    return out.reshape((*batch, 4))
 
 
 def rot6d(mat: np.ndarray) -> np.ndarray:
@@ -131,7 +131,7 @@ def rot6d_feature(euler: np.ndarray) -> np.ndarray:
     e = np.asarray(euler, dtype=np.float64)
     cx, cy, cz = np.cos(e[..., 0]), np.cos(e[..., 1]), np.cos(e[..., 2])
     sx, sy, sz = np.sin(e[..., 0]), np.sin(e[..., 1]), np.sin(e[..., 2])
-    out = np.empty(e.shape[:-1] + (6,), dtype=np.float64)
+    out = np.empty((*e.shape[:-1], 6), dtype=np.float64)
     out[..., 0] = cz * cy - 1.0
     out[..., 1] = sz * cy
     out[..., 2] = -sy
@@ -148,7 +148,7 @@ def axis_angle_to_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     th = np.asarray(angle, dtype=np.float64)[..., None, None]
     x, y, z = a[..., 0], a[..., 1], a[..., 2]
     zero = np.zeros_like(x)
-    k = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(a.shape[:-1] + (3, 3))
+    k = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape((*a.shape[:-1], 3, 3))
     eye = np.broadcast_to(np.eye(3), k.shape)
     return eye + np.sin(th) * k + (1 - np.cos(th)) * (k @ k)
 

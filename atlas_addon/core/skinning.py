@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SkinSlots", "skin_matrices", "linear_blend_skinning"]
+__all__ = ["SkinSlots", "linear_blend_skinning", "skin_matrices"]
 
 
 class SkinSlots:

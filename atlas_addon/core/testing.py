@@ -15,7 +15,7 @@ from . import model_format as fmt
 from .frames import aligned_frame, local_from_world
 from .model import Model
 
-__all__ = ["make_test_model", "mirror_params", "TEST_JOINTS"]
+__all__ = ["TEST_JOINTS", "make_test_model", "mirror_params"]
 
 ANTERIOR = np.array([0.0, -1.0, 0.0])
 POSTERIOR = np.array([0.0, 1.0, 0.0])
@@ -51,12 +51,23 @@ TEST_END_SITES = [
 ]
 # tube segments: (from joint, to joint or end site, radius at start, radius at end)
 TEST_TUBES = [
-    ("pelvis", "spine", 0.15, 0.14), ("spine", "chest", 0.14, 0.15), ("chest", "neck", 0.15, 0.07),
-    ("neck", "head", 0.06, 0.06), ("head", "head_end", 0.09, 0.05),
-    ("shoulder_l", "elbow_l", 0.055, 0.045), ("elbow_l", "wrist_l", 0.045, 0.035), ("wrist_l", "hand_l_end", 0.035, 0.02),
-    ("hip_l", "knee_l", 0.08, 0.06), ("knee_l", "ankle_l", 0.06, 0.045), ("ankle_l", "toe_l_end", 0.045, 0.03),
-    ("shoulder_r", "elbow_r", 0.055, 0.045), ("elbow_r", "wrist_r", 0.045, 0.035), ("wrist_r", "hand_r_end", 0.035, 0.02),
-    ("hip_r", "knee_r", 0.08, 0.06), ("knee_r", "ankle_r", 0.06, 0.045), ("ankle_r", "toe_r_end", 0.045, 0.03),
+    ("pelvis", "spine", 0.15, 0.14),
+    ("spine", "chest", 0.14, 0.15),
+    ("chest", "neck", 0.15, 0.07),
+    ("neck", "head", 0.06, 0.06),
+    ("head", "head_end", 0.09, 0.05),
+    ("shoulder_l", "elbow_l", 0.055, 0.045),
+    ("elbow_l", "wrist_l", 0.045, 0.035),
+    ("wrist_l", "hand_l_end", 0.035, 0.02),
+    ("hip_l", "knee_l", 0.08, 0.06),
+    ("knee_l", "ankle_l", 0.06, 0.045),
+    ("ankle_l", "toe_l_end", 0.045, 0.03),
+    ("shoulder_r", "elbow_r", 0.055, 0.045),
+    ("elbow_r", "wrist_r", 0.045, 0.035),
+    ("wrist_r", "hand_r_end", 0.035, 0.02),
+    ("hip_r", "knee_r", 0.08, 0.06),
+    ("knee_r", "ankle_r", 0.06, 0.045),
+    ("ankle_r", "toe_r_end", 0.045, 0.03),
 ]
 
 
@@ -92,8 +103,11 @@ def mirror_params(model: Model, params: Any) -> Any:
     p = params.resolved(model)
     pose = p.pose[jm] * np.array([1.0, -1.0, -1.0])
     return Params(
-        shape=p.shape, expression=p.expression, skeleton=p.skeleton,
-        skeletal_attributes=p.skeletal_attributes[am], pose=pose,
+        shape=p.shape,
+        expression=p.expression,
+        skeleton=p.skeleton,
+        skeletal_attributes=p.skeletal_attributes[am],
+        pose=pose,
         global_rotation=p.global_rotation * np.array([1.0, -1.0, -1.0]),
         global_translation=p.global_translation * np.array([-1.0, 1.0, 1.0]),
     )
@@ -157,18 +171,17 @@ def make_test_model(
 
     mirror_tube: dict[int, int] = {}
     tube_ids = {(a, b): t for t, (a, b, _, _) in enumerate(TEST_TUBES)}
-    for t, (a, b, r0, r1) in enumerate(TEST_TUBES):
-        mt = tube_ids[(_mirror_name(a), _mirror_name(b))]
-        mirror_tube[t] = mt
+    for t, (a, b, _, _) in enumerate(TEST_TUBES):
+        mirror_tube[t] = tube_ids[(_mirror_name(a), _mirror_name(b))]
     tube_vertex_start: dict[int, int] = {}
+    tube_index: dict[int, int] = {}  # tube -> its position in verts/normals
     for t, (a, b, r0, r1) in enumerate(TEST_TUBES):
         pa, pb = world(a), world(b)
         if a.endswith("_r"):
-            # exact mirror of the left tube
-            src = tube_vertex_start[mirror_tube[t]]
-            n = ring * rings_per_tube
-            v = verts_arr_cache[src: src + n] * np.array([-1.0, 1.0, 1.0])
-            nn = norms_arr_cache[src: src + n] * np.array([-1.0, 1.0, 1.0])
+            # exact mirror of the left tube (TEST_TUBES lists every left tube before its right one)
+            src = tube_index[mirror_tube[t]]
+            v = verts[src] * np.array([-1.0, 1.0, 1.0])
+            nn = normals[src] * np.array([-1.0, 1.0, 1.0])
         else:
             d = pb - pa
             d /= np.linalg.norm(d)
@@ -196,20 +209,31 @@ def make_test_model(
             if a in index and not a.endswith("_l"):
                 v[:, 0] = np.where(np.abs(v[:, 0]) < 1e-12, 0.0, v[:, 0])
         tube_vertex_start[t] = base
+        tube_index[t] = len(verts)
         verts.append(v)
         normals.append(nn)
-        verts_arr_cache = np.concatenate(verts)
-        norms_arr_cache = np.concatenate(normals)
         tube_of.append(np.full(v.shape[0], t))
         ii, kk = np.meshgrid(np.arange(rings_per_tube - 1), np.arange(ring), indexing="ij")
-        q = np.stack([ii * ring + kk, ii * ring + (kk + 1) % ring, (ii + 1) * ring + (kk + 1) % ring,
-                      (ii + 1) * ring + kk], axis=-1).reshape(-1, 4) + base
+        q = (
+            np.stack(
+                [ii * ring + kk, ii * ring + (kk + 1) % ring, (ii + 1) * ring + (kk + 1) % ring, (ii + 1) * ring + kk],
+                axis=-1,
+            ).reshape(-1, 4)
+            + base
+        )
         if a.endswith("_r"):
             q = q[:, ::-1]
         polys.append(q)
         uq = np.stack([kk / ring, ii / (rings_per_tube - 1)], -1)
-        quv = np.stack([uq, uq + [1.0 / ring, 0], uq + [1.0 / ring, 1.0 / (rings_per_tube - 1)],
-                        uq + [0, 1.0 / (rings_per_tube - 1)]], axis=2).reshape(-1, 4, 2)
+        quv = np.stack(
+            [
+                uq,
+                uq + [1.0 / ring, 0],
+                uq + [1.0 / ring, 1.0 / (rings_per_tube - 1)],
+                uq + [0, 1.0 / (rings_per_tube - 1)],
+            ],
+            axis=2,
+        ).reshape(-1, 4, 2)
         if a.endswith("_r"):
             quv = quv[:, ::-1]
         uvs.append(quv.reshape(-1, 2) * 0.2 + [0.2 * (t % 5), 0.2 * (t // 5)])
@@ -224,13 +248,13 @@ def make_test_model(
     vmirror = np.empty(V, dtype=np.int32)
     n_tube = ring * rings_per_tube
     k_mirror = (ring // 2 - np.arange(ring)) % ring
-    for t, (a, _b, _r0, _r1) in enumerate(TEST_TUBES):
+    for t in range(len(TEST_TUBES)):
         start, mstart = tube_vertex_start[t], tube_vertex_start[mirror_tube[t]]
         if mirror_tube[t] != t:
-            vmirror[start:start + n_tube] = mstart + np.arange(n_tube)
+            vmirror[start : start + n_tube] = mstart + np.arange(n_tube)
         else:
             local = (np.arange(rings_per_tube)[:, None] * ring + k_mirror[None, :]).reshape(-1)
-            vmirror[start:start + n_tube] = start + local
+            vmirror[start : start + n_tube] = start + local
     assert np.abs(template[vmirror] * [-1, 1, 1] - template).max() < 1e-12
     jmirror = np.array([index[_mirror_name(n)] for n in names], dtype=np.int32)
 
@@ -242,7 +266,7 @@ def make_test_model(
     ap = template[:, None, :] - seg_a[None, :, :]
     tpar = np.clip(np.einsum("vjc,jc->vj", ap, ab) / np.einsum("jc,jc->j", ab, ab)[None], 0.0, 1.0)
     dist = np.linalg.norm(ap - tpar[..., None] * ab[None], axis=-1)
-    logits = -(dist / 0.05) ** 2
+    logits = -((dist / 0.05) ** 2)
     logits[:, 0] = -np.inf
     order = np.argsort(-logits, axis=1, kind="stable")[:, :influences]
     top = np.take_along_axis(logits, order, axis=1)
@@ -275,13 +299,15 @@ def make_test_model(
         basis[n] = f[:, None] * normal
 
     # --- expressions on the head tube, sparse; pairs mirror each other
-    head_t = [t for t, tb in enumerate(TEST_TUBES) if tb[0] == "head"][0]
+    head_t = next(t for t, tb in enumerate(TEST_TUBES) if tb[0] == "head")
     head_verts = np.nonzero(np.concatenate(tube_of) == head_t)[0]
     hv = template[head_verts]
     expr_names, expr_v, expr_d = [], [], []
-    defs = [("jawOpen", lambda x: (x[:, 1] < 0) * (x[:, 2] < 1.72), np.array([0.0, 0.0, -0.02])),
-            ("smileLeft", lambda x: (x[:, 0] > 0.01) * (x[:, 1] < 0), np.array([0.01, 0.0, 0.01])),
-            ("smileRight", lambda x: (x[:, 0] < -0.01) * (x[:, 1] < 0), np.array([-0.01, 0.0, 0.01]))]
+    defs = [
+        ("jawOpen", lambda x: (x[:, 1] < 0) * (x[:, 2] < 1.72), np.array([0.0, 0.0, -0.02])),
+        ("smileLeft", lambda x: (x[:, 0] > 0.01) * (x[:, 1] < 0), np.array([0.01, 0.0, 0.01])),
+        ("smileRight", lambda x: (x[:, 0] < -0.01) * (x[:, 1] < 0), np.array([-0.01, 0.0, 0.01])),
+    ]
     for name, sel, d in defs[:num_expression]:
         m = sel(hv).astype(bool)
         expr_names.append(name)
@@ -297,11 +323,15 @@ def make_test_model(
     s_rows: list[tuple[int, int, float]] = []
 
     def add_scale(name: str, joint: str, group: str) -> None:
-        attr_names.append(name); kinds.append("scale"); groups.append(group)
+        attr_names.append(name)
+        kinds.append("scale")
+        groups.append(group)
         s_rows.append((index[joint], len(attr_names) - 1, 1.0))
 
     def add_length(name: str, joint: str, group: str) -> None:
-        attr_names.append(name); kinds.append("length"); groups.append(group)
+        attr_names.append(name)
+        kinds.append("length")
+        groups.append(group)
         j = index[joint]
         t_rows.append((j, len(attr_names) - 1, offsets[j].copy()))
 
@@ -309,13 +339,22 @@ def make_test_model(
     add_scale("scale_head", "head", "head")
     add_scale("scale_hand_l", "wrist_l", "hands")
     add_scale("scale_hand_r", "wrist_r", "hands")
-    for nm, jn, grp in [("length_spine", "spine", "spine"), ("length_chest", "chest", "spine"),
-                        ("length_neck", "neck", "neck"), ("length_head_offset", "head", "neck")]:
+    for nm, jn, grp in [
+        ("length_spine", "spine", "spine"),
+        ("length_chest", "chest", "spine"),
+        ("length_neck", "neck", "neck"),
+        ("length_head_offset", "head", "neck"),
+    ]:
         add_length(nm, jn, grp)
     for side in ("l", "r"):
-        for nm, jn, grp in [("shoulder_width", "shoulder", "arms"), ("upperarm", "elbow", "arms"),
-                            ("lowerarm", "wrist", "arms"), ("hip_width", "hip", "legs"),
-                            ("upperleg", "knee", "legs"), ("lowerleg", "ankle", "legs")]:
+        for nm, jn, grp in [
+            ("shoulder_width", "shoulder", "arms"),
+            ("upperarm", "elbow", "arms"),
+            ("lowerarm", "wrist", "arms"),
+            ("hip_width", "hip", "legs"),
+            ("upperleg", "knee", "legs"),
+            ("lowerleg", "ankle", "legs"),
+        ]:
             add_length(f"length_{nm}_{side}", f"{jn}_{side}", grp)
     A = len(attr_names)
     amirror = np.array([attr_names.index(_mirror_name(n)) for n in attr_names], dtype=np.int32)
@@ -365,8 +404,9 @@ def make_test_model(
         "preset_skeleton": np.array([[1.0] + [0.0] * (K - 1), [-1.0] + [0.0] * (K - 1)])[:, :K],
         "preset_shape": np.zeros((2, S)),
         "end_site_parents": np.array([index[p] for _, p, _ in TEST_END_SITES], dtype=np.int32),
-        "end_site_offsets": np.array([frames[index[p]].T @ (np.array(x) - pos[index[p]])
-                                      for _, p, x in TEST_END_SITES]),
+        "end_site_offsets": np.array(
+            [frames[index[p]].T @ (np.array(x) - pos[index[p]]) for _, p, x in TEST_END_SITES]
+        ),
         "pose_limit_min": np.full((J, 3), -1.5),
         "pose_limit_max": np.full((J, 3), 1.5),
     }
@@ -379,7 +419,7 @@ def make_test_model(
     kp_names = ["nose", "wrist_l", "wrist_r", "ankle_l", "ankle_r"]
     front = head_verts[np.argsort(hv[:, 1])[:4]]
     kp_rows = [0] * 4 + [1, 2, 3, 4]
-    kp_cols = list(front) + [V + index["wrist_l"], V + index["wrist_r"], V + index["ankle_l"], V + index["ankle_r"]]
+    kp_cols = [*list(front), V + index["wrist_l"], V + index["wrist_r"], V + index["ankle_l"], V + index["ankle_r"]]
     kp_w = [0.25] * 4 + [1.0] * 4
     arrays["keypoint_indices"] = np.array([kp_rows, kp_cols], dtype=np.int32)
     arrays["keypoint_weights"] = np.array(kp_w, dtype=np.float32)
@@ -438,8 +478,11 @@ def _test_correctives(parents, jmirror, skin_idx, skin_w, vmirror, template, c, 
     rows, cols, vals = [], [], []
     hoff, voff, gverts, gweights, gjoints = [0], [0], [], [], []
     influence = np.zeros((template.shape[0], J))
-    np.add.at(influence, (np.repeat(np.arange(template.shape[0]), skin_idx.shape[1]), skin_idx.reshape(-1)),
-              skin_w.reshape(-1))
+    np.add.at(
+        influence,
+        (np.repeat(np.arange(template.shape[0]), skin_idx.shape[1]), skin_idx.reshape(-1)),
+        skin_w.reshape(-1),
+    )
     signs = np.array([1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
     built: dict[int, tuple[list[np.ndarray], np.ndarray, np.ndarray]] = {}
 
@@ -466,7 +509,7 @@ def _test_correctives(parents, jmirror, skin_idx, skin_w, vmirror, template, c, 
             units = []
             n_units = c if not is_centre else 2 * max(1, c // 2)
             step = 1 if not is_centre else 2
-            for u in range(0, n_units, step):
+            for _ in range(0, n_units, step):
                 w_by_joint = {a: rng.normal(0, 1.0, 6) for a in inputs}
                 falloff = influence[verts][:, j][:, None]
                 offs = rng.normal(0, 0.004, (verts.size, 3)) * falloff

@@ -9,11 +9,16 @@ from ..log import get_logger
 
 log = get_logger(__name__)
 
-__all__ = ["make_driver", "apply_plan", "remove_drivers", "iter_character_drivers"]
+__all__ = ["apply_plan", "iter_character_drivers", "make_driver", "remove_drivers"]
 
 
-def make_driver(owner: bpy.types.ID, data_path: str, index: int, expression: str,
-                variables: list[tuple[str, str, bpy.types.ID, str]]) -> bpy.types.FCurve:
+def make_driver(
+    owner: bpy.types.ID,
+    data_path: str,
+    index: int,
+    expression: str,
+    variables: list[tuple[str, str, bpy.types.ID, str]],
+) -> bpy.types.FCurve:
     """Create or reset the driver of ``owner.data_path[index]`` (index -1 = scalar).
 
     Old variables, modifiers and keyframes are removed (also the two identity keyframes Blender 5.0

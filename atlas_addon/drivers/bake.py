@@ -10,8 +10,8 @@ leaves the character alone (its live key is zeroed); clearing the bake switches 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import bpy
 import numpy as np
@@ -153,9 +153,9 @@ def _keyframe(key, assignments, frames) -> None:
             kb.keyframe_insert("value", frame=f)
         kb.value = 0.0
     for fc in anim_io.fcurves(key.animation_data) or ():
-            if fc.data_path.startswith(f'key_blocks["{BAKE_PREFIX}'):
-                for kp in fc.keyframe_points:
-                    kp.interpolation = "LINEAR"
+        if fc.data_path.startswith(f'key_blocks["{BAKE_PREFIX}'):
+            for kp in fc.keyframe_points:
+                kp.interpolation = "LINEAR"
 
 
 def bake(rig, frame_start: int, frame_end: int, step: int = 1, verbose: bool = False) -> BakeResult:

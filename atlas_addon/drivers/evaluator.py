@@ -31,7 +31,7 @@ from ..bridge import anim_io
 from ..bridge import corrective_io as cio
 from ..core import rigplan as rp
 from ..core.live import LiveCorrectives
-from ..core.rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix, axis_angle_to_matrix
+from ..core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
 from ..log import get_logger, log_once
 from . import corrective_sink as sink
 
@@ -127,8 +127,12 @@ def _entry(rig):
         return None
     uid = rig.session_uid
     e = STATE.entries.get(uid)
-    if (e is None or e.mesh_name != body.data.name or len(rig.pose.bones) != len(e.names)
-            or len(cio.key_points(kb)) != e.num_vertices):
+    if (
+        e is None
+        or e.mesh_name != body.data.name
+        or len(rig.pose.bones) != len(e.names)
+        or len(cio.key_points(kb)) != e.num_vertices
+    ):
         model = character.model_for(rig)
         if model.correctives is None or model.num_vertices != len(cio.key_points(kb)):
             return None
@@ -185,9 +189,8 @@ def _schedule_repair(rig_name: str) -> None:
             try:
                 repair(rig)
             except Exception:  # noqa: BLE001
-                log_once(log, f"repair:{rig_name}", f"ATLAS correctives: could not repair '{rig_name}'",
-                         exc_info=True)
-        return None
+                log_once(log, f"repair:{rig_name}", f"ATLAS correctives: could not repair '{rig_name}'", exc_info=True)
+        return
 
     bpy.app.timers.register(run, first_interval=0.0)
 
@@ -218,12 +221,20 @@ def repair(rig) -> bool:
 
 
 def _may_write(scene, depsgraph) -> bool:
-    if depsgraph is not None and depsgraph.mode == "RENDER" and not bpy.app.background:
-        if not scene.render.use_lock_interface:
-            log_once(log, "render-lock", "ATLAS correctives are not written while rendering from the UI "
-                     "without Render > Lock Interface (Blender renders on another thread); enable it.",
-                     level=30)
-            return False
+    if (
+        depsgraph is not None
+        and depsgraph.mode == "RENDER"
+        and not bpy.app.background
+        and not scene.render.use_lock_interface
+    ):
+        log_once(
+            log,
+            "render-lock",
+            "ATLAS correctives are not written while rendering from the UI "
+            "without Render > Lock Interface (Blender renders on another thread); enable it.",
+            level=30,
+        )
+        return False
     return True
 
 
@@ -282,10 +293,7 @@ def _rig_is_predictable(rig) -> bool:
         return False
     if ad.action is not None and (ad.action_influence != 1.0 or ad.action_blend_type != "REPLACE"):
         return False
-    for d in ad.drivers:
-        if ".rotation_" in d.data_path:
-            return False
-    return True
+    return all(".rotation_" not in d.data_path for d in ad.drivers)
 
 
 def _rotation_fcurves(rig, e: _Entry):
@@ -302,7 +310,7 @@ def _rotation_fcurves(rig, e: _Entry):
         path = fc.data_path
         if not path.startswith('pose.bones["') or ".rotation_" not in path:
             continue
-        name, _, prop = path[len('pose.bones["'):].partition('"].')
+        name, _, prop = path[len('pose.bones["') :].partition('"].')
         bone = index.get(bpy.utils.unescape_identifier(name))
         if bone is None or fc.mute:
             continue
@@ -318,8 +326,14 @@ def _animation_signature(rig) -> tuple:
     if ad is None:
         return (None,)
     act = ad.action
-    return (act.session_uid if act is not None else None, len(ad.drivers), len(ad.nla_tracks),
-            ad.action_influence, ad.action_blend_type, ad.use_tweak_mode)
+    return (
+        act.session_uid if act is not None else None,
+        len(ad.drivers),
+        len(ad.nla_tracks),
+        ad.action_influence,
+        ad.action_blend_type,
+        ad.use_tweak_mode,
+    )
 
 
 def _predictable(rig, e: _Entry) -> bool:
@@ -386,7 +400,7 @@ def _predict(scene, depsgraph, frame_change: bool) -> None:
             got = _entry(rig)
             if got is None:
                 continue
-            e, body, key, kb, basis_kb = got
+            e, _body, key, kb, basis_kb = got
             if not rig.atlas.correctives or rig.atlas.correctives_baked:
                 _apply(rig, e, key, kb, basis_kb, None, False)
                 continue
@@ -409,8 +423,12 @@ def _predict(scene, depsgraph, frame_change: bool) -> None:
             if _apply(rig, e, key, kb, basis_kb, result, e.dirty):
                 e.predicted += 1
         except Exception as exc:  # noqa: BLE001 - never raise into Blender
-            log_once(log, f"predict:{rig.name}:{type(exc).__name__}",
-                     f"ATLAS correctives: prediction failed for '{rig.name}': {exc}", exc_info=True)
+            log_once(
+                log,
+                f"predict:{rig.name}:{type(exc).__name__}",
+                f"ATLAS correctives: prediction failed for '{rig.name}': {exc}",
+                exc_info=True,
+            )
 
 
 def _verify(scene, depsgraph) -> None:
@@ -421,7 +439,7 @@ def _verify(scene, depsgraph) -> None:
             got = _entry(rig)
             if got is None:
                 continue
-            e, body, key, kb, basis_kb = got
+            e, _body, key, kb, basis_kb = got
             if not rig.atlas.correctives or rig.atlas.correctives_baked:
                 _apply(rig, e, key, kb, basis_kb, None, False)
                 continue
@@ -433,8 +451,12 @@ def _verify(scene, depsgraph) -> None:
                 e.predictable = None  # the prediction was wrong (or stale): re-check the rig
                 e.modes = None
         except Exception as exc:  # noqa: BLE001 - never raise into Blender
-            log_once(log, f"verify:{rig.name}:{type(exc).__name__}",
-                     f"ATLAS correctives: evaluation failed for '{rig.name}': {exc}", exc_info=True)
+            log_once(
+                log,
+                f"verify:{rig.name}:{type(exc).__name__}",
+                f"ATLAS correctives: evaluation failed for '{rig.name}': {exc}",
+                exc_info=True,
+            )
 
 
 # ---------------------------------------------------------------------------------------- handlers
@@ -513,7 +535,7 @@ def evaluate_now(rig, depsgraph=None) -> np.ndarray | None:
     got = _entry(rig)
     if got is None:
         return None
-    e, body, key, kb, basis_kb = got
+    e, _body, key, kb, basis_kb = got
     if depsgraph is None:
         depsgraph = bpy.context.evaluated_depsgraph_get()
     e.dirty = True
@@ -532,7 +554,7 @@ def applied_offsets(rig) -> np.ndarray | None:
     got = _entry(rig)
     if got is None:
         return None
-    e, body, key, kb, basis_kb = got
+    e, _body, _key, kb, basis_kb = got
     helper = rig.atlas.corrective_helper if e.helper_name else None
     if helper is not None:
         return sink.read_nodes(helper)
@@ -552,6 +574,12 @@ def stats(rig) -> dict | None:
     e = STATE.entries.get(rig.session_uid)
     if e is None:
         return None
-    return {"writes": e.writes, "predicted": e.predicted, "verified_rewrites": e.verified_rewrites,
-            "updates": e.live.updates, "skipped": e.live.skipped,
-            "groups_recomputed": e.groups_recomputed, "sink": "NODES" if e.helper_name else "SHAPE_KEY"}
+    return {
+        "writes": e.writes,
+        "predicted": e.predicted,
+        "verified_rewrites": e.verified_rewrites,
+        "updates": e.live.updates,
+        "skipped": e.live.skipped,
+        "groups_recomputed": e.groups_recomputed,
+        "sink": "NODES" if e.helper_name else "SHAPE_KEY",
+    }

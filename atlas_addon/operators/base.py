@@ -29,7 +29,7 @@ class AtlasOperatorMixin:
                 raise
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        except Exception as exc:  # noqa: BLE001 - never raise into Blender
+        except Exception as exc:
             log.exception("operator %s failed", getattr(self, "bl_idname", type(self).__name__))
             if RERAISE:
                 raise

@@ -24,10 +24,15 @@ class ATLAS_OT_add_human(AtlasOperatorMixin, bpy.types.Operator):
     preset: StringProperty(name="Preset", default="", description="Preset name (empty = mean body)")
     use_random: BoolProperty(name="Random", default=False, description="Draw a random identity")
     seed: IntProperty(name="Seed", default=0, min=0)
-    model_path: StringProperty(name="Model File", subtype="FILE_PATH", default="",
-                               description="ATLAS model file (empty = the built-in body)")
-    use_scene_settings: BoolProperty(name="Use Panel Settings", default=False, options={"SKIP_SAVE", "HIDDEN"},
-                                     description="Take preset/random/seed/model from the Create panel")
+    model_path: StringProperty(
+        name="Model File", subtype="FILE_PATH", default="", description="ATLAS model file (empty = the built-in body)"
+    )
+    use_scene_settings: BoolProperty(
+        name="Use Panel Settings",
+        default=False,
+        options={"SKIP_SAVE", "HIDDEN"},
+        description="Take preset/random/seed/model from the Create panel",
+    )
 
     def run(self, context):
         if self.use_scene_settings:
@@ -37,8 +42,12 @@ class ATLAS_OT_add_human(AtlasOperatorMixin, bpy.types.Operator):
             self.seed = s.seed
             self.preset = "" if s.preset in ("", "NONE") else s.preset
             self.use_scene_settings = False
-        rig = api.create_human(context, preset=self.preset or None, model=self.model_path or None,
-                               seed=self.seed if self.use_random else None)
+        rig = api.create_human(
+            context,
+            preset=self.preset or None,
+            model=self.model_path or None,
+            seed=self.seed if self.use_random else None,
+        )
         what = f"seed {self.seed}" if self.use_random else (f"preset '{self.preset}'" if self.preset else "mean body")
         self.report({"INFO"}, f"Added '{rig.name}' ({what})")
         return {"FINISHED"}
@@ -75,8 +84,9 @@ class ATLAS_OT_randomize(AtlasOperatorMixin, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     seed: IntProperty(name="Seed", default=0, min=0)
-    temperature: bpy.props.FloatProperty(name="Variety", default=1.0, min=0.0, soft_max=2.0,
-                                         description="Scale of the prior's standard deviation")
+    temperature: bpy.props.FloatProperty(
+        name="Variety", default=1.0, min=0.0, soft_max=2.0, description="Scale of the prior's standard deviation"
+    )
 
     @classmethod
     def poll(cls, context):
@@ -116,7 +126,7 @@ class ATLAS_OT_reset_params(AtlasOperatorMixin, bpy.types.Operator):
 
     @classmethod
     def description(cls, context, properties):
-        label = dict((k, n) for k, n, _ in RESET_ITEMS).get(properties.group, "")
+        label = {k: n for k, n, _ in RESET_ITEMS}.get(properties.group, "")
         extra = f" '{properties.name}'" if properties.name else ""
         return f"Reset {label.lower()}{extra} to zero"
 
@@ -134,9 +144,15 @@ class ATLAS_OT_reset_params(AtlasOperatorMixin, bpy.types.Operator):
                 it.value = 0.0
             rig.update_tag()
             return {"FINISHED"}
-        groups = {"SHAPE": ("shape",), "EXPRESSION": ("expression",), "SKELETON": ("skeleton",),
-                  "ATTRIBUTES": ("attributes",), "POSE": ("pose",), "TRANSFORM": ("transform",),
-                  "ALL": ("shape", "expression", "skeleton", "attributes", "pose", "transform")}[self.group]
+        groups = {
+            "SHAPE": ("shape",),
+            "EXPRESSION": ("expression",),
+            "SKELETON": ("skeleton",),
+            "ATTRIBUTES": ("attributes",),
+            "POSE": ("pose",),
+            "TRANSFORM": ("transform",),
+            "ALL": ("shape", "expression", "skeleton", "attributes", "pose", "transform"),
+        }[self.group]
         api.reset_params(rig, groups)
         if self.group in ("ALL", "SHAPE", "SKELETON"):
             a.preset = ""
@@ -166,7 +182,7 @@ class ATLAS_OT_pose_preset(AtlasOperatorMixin, bpy.types.Operator):
 
     @classmethod
     def description(cls, context, properties):
-        return dict((k, d) for k, _, d in POSE_ITEMS).get(properties.kind, "")
+        return {k: d for k, _, d in POSE_ITEMS}.get(properties.kind, "")
 
     def run(self, context):
         rig = character.active_rig(context)

@@ -6,7 +6,7 @@ from bpy.props import IntProperty
 from ..core.errors import AtlasError
 from ..drivers import bake as bake_mod
 from ..rig import character
-from .base import AtlasOperatorMixin, RERAISE
+from .base import RERAISE, AtlasOperatorMixin
 
 
 def _poll(context) -> bool:
@@ -77,7 +77,7 @@ class ATLAS_OT_bake_correctives(AtlasOperatorMixin, bpy.types.Operator):
         if event.type != "TIMER":
             return {"RUNNING_MODAL"}
         try:
-            frac, res = next(self._gen)
+            frac, _res = next(self._gen)
             context.window_manager.progress_update(int(100 * frac))
             context.workspace.status_text_set(f"Baking pose correctives: {int(100 * frac)}% (Esc to cancel)")
             return {"RUNNING_MODAL"}
@@ -86,7 +86,7 @@ class ATLAS_OT_bake_correctives(AtlasOperatorMixin, bpy.types.Operator):
             context.workspace.status_text_set(None)
             self.report({"INFO"}, "Pose correctives baked")
             return {"FINISHED"}
-        except Exception as exc:  # noqa: BLE001 - never raise into Blender
+        except Exception as exc:
             self._finish(context)
             context.workspace.status_text_set(None)
             if RERAISE:

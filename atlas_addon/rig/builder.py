@@ -25,15 +25,15 @@ from mathutils import Matrix
 from ..bridge import armature_io, mesh_io
 from ..core import Params
 from ..core import driverplan as dp
-from ..core.errors import AtlasModelError
 from ..core import rigplan as rp
+from ..core.errors import AtlasModelError
 from ..drivers import apply as drivers_apply
 from ..log import get_logger
 from . import character
 
 log = get_logger(__name__)
 
-__all__ = ["BuildReport", "build_character", "rebuild_drivers", "SKIN_MATERIAL"]
+__all__ = ["SKIN_MATERIAL", "BuildReport", "build_character", "rebuild_drivers"]
 
 SKIN_MATERIAL = "ATLAS_skin"
 ROLL_TOLERANCE = 5e-7  # rad: rest-roll error above which a compensating Edit-mode pass runs
@@ -94,8 +94,9 @@ def _skin_material() -> bpy.types.Material:
 
 def _mode_set(context, rig, view_layer, mode: str) -> None:
     view_layer.objects.active = rig  # mode_set acts on the view layer's active object
-    with context.temp_override(active_object=rig, object=rig, view_layer=view_layer,
-                               selected_objects=[rig], selected_editable_objects=[rig]):
+    with context.temp_override(
+        active_object=rig, object=rig, view_layer=view_layer, selected_objects=[rig], selected_editable_objects=[rig]
+    ):
         bpy.ops.object.mode_set(mode=mode)
 
 
@@ -191,9 +192,16 @@ def _fill_params(rig, model, plan: rp.RigPlan, model_path: str) -> None:
         a.expression_groups_ui.add().name = g
 
 
-def build_character(context, model, model_path: str = "", name: str = "ATLAS", params: Params | None = None,
-                    collection: bpy.types.Collection | None = None, scene: bpy.types.Scene | None = None,
-                    report: BuildReport | None = None) -> bpy.types.Object:
+def build_character(
+    context,
+    model,
+    model_path: str = "",
+    name: str = "ATLAS",
+    params: Params | None = None,
+    collection: bpy.types.Collection | None = None,
+    scene: bpy.types.Scene | None = None,
+    report: BuildReport | None = None,
+) -> bpy.types.Object:
     """Create a character (armature + body mesh) in ``collection`` (default: the scene's active
     collection) and return the armature object, selected and active."""
     report = report if report is not None else BuildReport()
@@ -201,8 +209,7 @@ def build_character(context, model, model_path: str = "", name: str = "ATLAS", p
     scene = scene or context.scene
     view_layer = context.view_layer if scene == context.scene else scene.view_layers[0]
     if collection is None:
-        collection = (view_layer.active_layer_collection.collection if view_layer is not None
-                      else scene.collection)
+        collection = view_layer.active_layer_collection.collection if view_layer is not None else scene.collection
     _ensure_object_mode(context)
     plan = rp.plan_rig(model, name)
     dplan = dp.plan_drivers(model, plan.mesh)
@@ -243,9 +250,11 @@ def build_character(context, model, model_path: str = "", name: str = "ATLAS", p
         mod.object = rig
         for k, v in mod_spec.settings.items():
             setattr(mod, k, v)
-    mesh_io.add_shape_keys(body, plan.mesh.shape_keys,
-                           lambda spec: None if spec.kind in ("basis", "corrective")
-                           else rp.shape_key_coordinates(model, spec))
+    mesh_io.add_shape_keys(
+        body,
+        plan.mesh.shape_keys,
+        lambda spec: None if spec.kind in ("basis", "corrective") else rp.shape_key_coordinates(model, spec),
+    )
     timer.lap("shape_keys")
 
     # 5. parameters
@@ -276,8 +285,15 @@ def build_character(context, model, model_path: str = "", name: str = "ATLAS", p
     report.num_shape_keys = len(plan.mesh.shape_keys)
     report.num_drivers = len(fcs)
     report.num_vertex_groups = len(plan.mesh.vertex_groups)
-    log.info("built character '%s' (%d bones, %d vertices, %d shape keys, %d drivers) in %.3f s",
-             rig.name, report.num_bones, report.num_vertices, report.num_shape_keys, report.num_drivers, report.total)
+    log.info(
+        "built character '%s' (%d bones, %d vertices, %d shape keys, %d drivers) in %.3f s",
+        rig.name,
+        report.num_bones,
+        report.num_vertices,
+        report.num_shape_keys,
+        report.num_drivers,
+        report.total,
+    )
     return rig
 
 

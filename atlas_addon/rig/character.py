@@ -17,8 +17,21 @@ from ..log import get_logger, log_once
 
 log = get_logger(__name__)
 
-__all__ = ["is_rig", "rig_of", "active_rig", "body_of", "resolve_model", "model_for", "fingerprint_mismatch",
-           "get_params", "set_params", "apply_corrective_flag", "preset_names_for", "iter_rigs", "bone_order"]
+__all__ = [
+    "active_rig",
+    "apply_corrective_flag",
+    "body_of",
+    "bone_order",
+    "fingerprint_mismatch",
+    "get_params",
+    "is_rig",
+    "iter_rigs",
+    "model_for",
+    "preset_names_for",
+    "resolve_model",
+    "rig_of",
+    "set_params",
+]
 
 
 def is_rig(obj) -> bool:
@@ -133,8 +146,10 @@ def _check_sizes(rig, model) -> None:
     got = (len(a.shape), len(a.expression), len(a.skeleton), len(a.attributes))
     want = (model.num_shape, model.num_expression, model.num_skeleton, model.num_attributes)
     if got != want:
-        raise AtlasModelError(f"'{rig.name}' stores {got} (shape, expression, skeleton, attribute) parameters "
-                              f"but its model has {want}; rebuild the character")
+        raise AtlasModelError(
+            f"'{rig.name}' stores {got} (shape, expression, skeleton, attribute) parameters "
+            f"but its model has {want}; rebuild the character"
+        )
 
 
 def _pose_from_bones(rig, order: np.ndarray) -> np.ndarray:
@@ -180,13 +195,21 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
     model = model or model_for(rig)
     _check_sizes(rig, model)
     if fingerprint_mismatch(rig, model):
-        log_once(log, f"fingerprint:{rig.name}", f"'{rig.name}' was built from another version of its model; "
-                 "its drivers may not match the model: use 'Rebuild Drivers' or recreate the character",
-                 level=logging.WARNING)
+        log_once(
+            log,
+            f"fingerprint:{rig.name}",
+            f"'{rig.name}' was built from another version of its model; "
+            "its drivers may not match the model: use 'Rebuild Drivers' or recreate the character",
+            level=logging.WARNING,
+        )
     p = params.resolved(model)  # raises ParamsError when vectors are too long
     a = rig.atlas
-    ranges = ((a.shape, p.shape, rp.SHAPE_RANGE), (a.expression, p.expression, rp.EXPRESSION_RANGE),
-              (a.skeleton, p.skeleton, rp.LATENT_RANGE), (a.attributes, p.skeletal_attributes, rp.ATTRIBUTE_RANGE))
+    ranges = (
+        (a.shape, p.shape, rp.SHAPE_RANGE),
+        (a.expression, p.expression, rp.EXPRESSION_RANGE),
+        (a.skeleton, p.skeleton, rp.LATENT_RANGE),
+        (a.attributes, p.skeletal_attributes, rp.ATTRIBUTE_RANGE),
+    )
     for coll, vec, (lo, hi) in ranges:
         if vec.size and (vec.min() < lo or vec.max() > hi):
             log.warning("parameters outside [%g, %g] are clamped on '%s'", lo, hi, rig.name)
@@ -235,4 +258,3 @@ def write_corrective_offsets(rig, offsets: np.ndarray, model=None) -> None:
         raise AtlasModelError(f"'{rig.name}' has no body mesh")
     basis = mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY)
     mesh_io.write_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY, basis + np.asarray(offsets, dtype=np.float32))
-

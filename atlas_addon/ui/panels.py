@@ -132,15 +132,18 @@ class ATLAS_PT_body(_CharacterPanel, bpy.types.Panel):
         for item in shown:
             col.prop(item, "value", text=item.name, slider=True)
         if len(a.shape) > n_show:
-            layout.prop(a, "show_all_shapes", text=f"Show all {len(a.shape)}" if not a.show_all_shapes else "Show fewer",
-                        toggle=True)
+            layout.prop(
+                a,
+                "show_all_shapes",
+                text=f"Show all {len(a.shape)}" if not a.show_all_shapes else "Show fewer",
+                toggle=True,
+            )
 
 
 def _group_box(layout, ui_item, title: str, count: int, reset_group: str):
     box = layout.box()
     row = box.row()
-    row.prop(ui_item, "expanded", text="", emboss=False,
-             icon="TRIA_DOWN" if ui_item.expanded else "TRIA_RIGHT")
+    row.prop(ui_item, "expanded", text="", emboss=False, icon="TRIA_DOWN" if ui_item.expanded else "TRIA_RIGHT")
     row.label(text=f"{title.title()} ({count})")
     op = row.operator("atlas.reset_params", text="", icon="LOOP_BACK")
     op.group = reset_group
@@ -215,22 +218,27 @@ class ATLAS_PT_measurements(_CharacterPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         rig = character.active_rig(context)
-        model, msg = _model_or_message(rig)
+        model, _msg = _model_or_message(rig)
         if model is None:
             layout.label(text="Model not available", icon="ERROR")
             return
         a = rig.atlas
         try:
-            p = Params(skeleton=armature_io.read_values(a.skeleton),
-                       skeletal_attributes=armature_io.read_values(a.attributes))
+            p = Params(
+                skeleton=armature_io.read_values(a.skeleton), skeletal_attributes=armature_io.read_values(a.attributes)
+            )
             m = measure(model, p).cm()
         except Exception as exc:  # noqa: BLE001 - draw code must never raise
             log_once(log, f"measure:{rig.name}", f"ATLAS: measurements failed for '{rig.name}': {exc}")
             layout.label(text="Measurements unavailable", icon="ERROR")
             return
         col = layout.column(align=True)
-        for key, label in (("height", "Height"), ("arm_span", "Arm span"), ("leg_length", "Leg length"),
-                           ("shoulder_width", "Shoulder width")):
+        for key, label in (
+            ("height", "Height"),
+            ("arm_span", "Arm span"),
+            ("leg_length", "Leg length"),
+            ("shoulder_width", "Shoulder width"),
+        ):
             row = col.row()
             row.label(text=label)
             row.label(text=f"{m[key]:.1f} cm")

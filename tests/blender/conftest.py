@@ -22,8 +22,10 @@ from atlas_addon.operators import base as op_base  # noqa: E402
 atlas_addon.register()
 op_base.RERAISE = True  # operators re-raise in tests (the reporting path is tested explicitly)
 
-DEFAULT_MISSING = ("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz is not built yet; "
-                   "default-body cases skipped (ATLAS_REQUIRE_DEFAULT=1 turns this into a failure)")
+DEFAULT_MISSING = (
+    "DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz is not built yet; "
+    "default-body cases skipped (ATLAS_REQUIRE_DEFAULT=1 turns this into a failure)"
+)
 
 
 @pytest.fixture(scope="session")

@@ -3,13 +3,13 @@
 import bpy
 import numpy as np
 import pytest
+from atlas_bpy_helpers import random_params
 
 from atlas_addon import api
 from atlas_addon.core import Params, load_model
 from atlas_addon.core.errors import AtlasError, AtlasModelError, ParamsError
 from atlas_addon.core.measure import measure
 from atlas_addon.core.testing import make_test_model
-from atlas_bpy_helpers import random_params
 
 
 def test_get_set_round_trip(model_path, model, rng):

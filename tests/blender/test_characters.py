@@ -2,11 +2,11 @@
 
 import bpy
 import numpy as np
+from atlas_bpy_helpers import random_params
 
 from atlas_addon import api
 from atlas_addon.drivers import apply as drivers_apply
 from atlas_addon.rig import character
-from atlas_bpy_helpers import random_params
 
 
 def test_two_characters_are_independent(model_path, model, rng):
@@ -39,7 +39,11 @@ def test_duplicate_keeps_working(model_path, model, rng):
     assert copy != rig and character.is_rig(copy)
     cbody = character.body_of(copy)
     assert cbody is not None and cbody != body and cbody.data != body.data
-    assert copy.atlas.body == cbody and cbody.parent == copy and next(m for m in cbody.modifiers if m.type == "ARMATURE").object == copy
+    assert (
+        copy.atlas.body == cbody
+        and cbody.parent == copy
+        and next(m for m in cbody.modifiers if m.type == "ARMATURE").object == copy
+    )
     for fc in drivers_apply.iter_character_drivers(copy, cbody.data.shape_keys):  # every target remapped
         for v in fc.driver.variables:
             assert v.targets[0].id in (copy, cbody.data.shape_keys), (fc.data_path, v.targets[0].id)

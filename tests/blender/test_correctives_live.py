@@ -4,6 +4,7 @@ constraints, playback, renders, several characters, save/reload, undo resets, ba
 import bpy
 import numpy as np
 import pytest
+from atlas_bpy_helpers import random_params
 
 from atlas_addon import api
 from atlas_addon.core import Params
@@ -12,7 +13,6 @@ from atlas_addon.core.posing import local_rotations
 from atlas_addon.core.rotation import matrix_to_euler_xyz
 from atlas_addon.drivers import bake, evaluator
 from atlas_addon.rig import character
-from atlas_bpy_helpers import random_params
 
 TOL = 1e-5
 
@@ -68,12 +68,14 @@ def test_switch_off_zeroes_the_key_and_on_restores(corr_model_path, model, rng):
     _update()
     assert not api.correctives_enabled(rig)
     assert np.all(_key_offsets(rig) == 0.0)
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=False).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=False).vertices, atol=TOL
+    )
     api.set_correctives_enabled(rig, True)
     _update()
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )
 
 
 def test_any_rotation_mode_and_constraints_count(corr_model_path, model, rng):
@@ -134,8 +136,9 @@ def test_interactive_pose_change_needs_no_second_pass(corr_model_path, model, rn
     after = evaluator.stats(rig)
     assert after["predicted"] == before["predicted"] + 1
     assert after["verified_rewrites"] == before["verified_rewrites"]
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )
     # nothing changed: no work, no write
     _update()
     bpy.context.scene.frame_set(bpy.context.scene.frame_current)
@@ -165,8 +168,9 @@ def test_several_characters_are_independent(corr_model_path, model, rng):
     _update()
     np.testing.assert_array_equal(_key_offsets(b), kb)
     for rig in (a, b):
-        np.testing.assert_allclose(api.evaluated_vertices(rig),
-                                   model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+        np.testing.assert_allclose(
+            api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+        )
 
 
 def test_survives_save_reload_and_cache_resets(corr_model_path, model, rng, tmp_path):
@@ -181,13 +185,15 @@ def test_survives_save_reload_and_cache_resets(corr_model_path, model, rng, tmp_
     assert evaluator.on_depsgraph_update_post in bpy.app.handlers.depsgraph_update_post
     rig.pose.bones[4].rotation_euler.y += 0.3
     _update()
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )
     evaluator.on_reset()  # what undo/redo/load do: the next update rebuilds and rewrites
     rig.pose.bones[4].rotation_euler.y -= 0.1
     _update()
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )
 
 
 def test_handlers_never_raise(corr_model_path, model, rng, caplog):
@@ -309,17 +315,20 @@ def test_fast_nodes_sink_by_default_and_duplicates_repair(corr_model_path, model
     copy.pose.bones[3].rotation_euler.x += 0.2
     _update()
     assert evaluator.sink_kind(copy) == "NODES" and copy.atlas.corrective_helper != rig.atlas.corrective_helper
-    np.testing.assert_allclose(api.evaluated_vertices(copy),
-                               model.forward(api.get_params(copy), correctives=True).vertices, atol=TOL)
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(copy), model.forward(api.get_params(copy), correctives=True).vertices, atol=TOL
+    )
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )
     # helper deleted by the user: falls back to the shape key, still exact
     bpy.data.objects.remove(rig.atlas.corrective_helper)
     rig.pose.bones[3].rotation_euler.x += 0.2
     _update()
     assert evaluator.sink_kind(rig) == "SHAPE_KEY"
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )
 
 
 def test_shape_key_target_gives_the_same_result(corr_model_path, model, rng):
@@ -329,16 +338,18 @@ def test_shape_key_target_gives_the_same_result(corr_model_path, model, rng):
         api.set_params(rig, random_params(model, rng, pose_scale=0.5))
         _update()
         assert evaluator.sink_kind(rig) == "SHAPE_KEY"
-        np.testing.assert_allclose(api.evaluated_vertices(rig),
-                                   model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+        np.testing.assert_allclose(
+            api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+        )
     helper = rig.atlas.corrective_helper
     assert np.all(corrective_sink_read(helper) == 0.0)  # the idle sink holds nothing
     rig.atlas.corrective_target = "NODES"
     rig.pose.bones[9].rotation_euler.z += 0.2
     _update()
     assert evaluator.sink_kind(rig) == "NODES"
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )
 
 
 def corrective_sink_read(helper):
@@ -363,5 +374,6 @@ def test_undo_restores_pose_and_correctives(corr_model_path, model, rng):
     assert bpy.ops.ed.redo() == {"FINISHED"}
     rig = bpy.data.objects["U"]
     _update()
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+    )

@@ -4,6 +4,7 @@ parameters never touch pose rotations; many latents go through partial sums."""
 import bpy
 import numpy as np
 import pytest
+from atlas_bpy_helpers import random_params
 
 from atlas_addon import api
 from atlas_addon.core import Params
@@ -12,7 +13,6 @@ from atlas_addon.core import rigplan as rp
 from atlas_addon.core.testing import make_test_model
 from atlas_addon.drivers import apply as drivers_apply
 from atlas_addon.rig import character
-from atlas_bpy_helpers import random_params
 
 
 def _drivers(rig):
@@ -101,8 +101,11 @@ def test_many_latents_partial_sums(tmp_path):
     assert plan.partial_properties and all(p in key for p in plan.partial_properties)
     assert all(fc.driver.is_simple_expression for fc in _drivers(rig))
     rng = np.random.default_rng(0)
-    p = Params(skeleton=rng.normal(0, 1, 60), skeletal_attributes=rng.normal(0, 0.1, model.num_attributes),
-               pose=rng.normal(0, 0.3, (model.num_joints, 3)))
+    p = Params(
+        skeleton=rng.normal(0, 1, 60),
+        skeletal_attributes=rng.normal(0, 0.1, model.num_attributes),
+        pose=rng.normal(0, 0.3, (model.num_joints, 3)),
+    )
     api.set_params(rig, p)
     out = model.forward(api.get_params(rig), correctives=True)
     np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
@@ -123,6 +126,7 @@ def test_model_update_is_detected_and_repaired(tmp_path):
     arrays["skeleton_basis"] = (np.asarray(arrays["skeleton_basis"]) * 1.5).astype(np.float32)
     import os
     import time
+
     time.sleep(0.01)
     Model.from_arrays(arrays, dict(m.metadata)).save(path)
     os.utime(path, None)

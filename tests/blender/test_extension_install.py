@@ -11,10 +11,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
-SCRIPT = r'''
+SCRIPT = r"""
 import sys, bpy
 zipf, model = sys.argv[-2], sys.argv[-1]
-assert bpy.ops.extensions.package_install_files(filepath=zipf, repo="user_default", enable_on_install=True) == {"FINISHED"}
+ok = bpy.ops.extensions.package_install_files(filepath=zipf, repo="user_default", enable_on_install=True)
+assert ok == {"FINISHED"}
 mods = [a for a in bpy.context.preferences.addons.keys() if a.startswith("bl_ext.") and "atlas" in a]
 assert len(mods) == 1, mods
 prefs = bpy.context.preferences.addons[mods[0]].preferences
@@ -26,7 +27,7 @@ assert rig.atlas.role == "RIG" and rig.atlas.body is not None
 bpy.ops.preferences.addon_disable(module=mods[0])
 assert not hasattr(bpy.types.Object, "atlas") and not hasattr(bpy.types, "ATLAS_PT_main")
 print("EXTENSION-OK", mods[0])
-'''
+"""
 
 
 def _blender_ext():
@@ -42,13 +43,23 @@ def _blender_ext():
 def test_installed_extension(tmp_path, test_model_path):
     dist = tmp_path / "dist"
     dist.mkdir()
-    build = subprocess.run([sys.executable, str(_blender_ext()), "build", "--source-dir", str(ROOT),
-                            "--output-dir", str(dist)], capture_output=True, text=True, timeout=120)
+    build = subprocess.run(
+        [sys.executable, str(_blender_ext()), "build", "--source-dir", str(ROOT), "--output-dir", str(dist)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert build.returncode == 0, build.stdout + build.stderr
     (zipf,) = dist.glob("*.zip")
     script = tmp_path / "install.py"
     script.write_text(SCRIPT)
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
-    proc = subprocess.run([sys.executable, str(script), str(zipf), test_model_path], capture_output=True, text=True,
-                          timeout=300, env=env, cwd=tmp_path)
+    proc = subprocess.run(
+        [sys.executable, str(script), str(zipf), test_model_path],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0 and "EXTENSION-OK" in proc.stdout, proc.stdout[-3000:] + proc.stderr[-3000:]

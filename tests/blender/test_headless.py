@@ -19,8 +19,25 @@ def _run(args, cwd):
 @pytest.fixture(scope="module")
 def headless_run(tmp_path_factory, test_model_path):
     out = tmp_path_factory.mktemp("headless")
-    proc = _run(["--model", test_model_path, "--random", "3", "--pose", "demo", "--out", str(out),
-                 "--resolution", "160", "--export", "fbx,glb", "--expression", "jawOpen=0.5"], cwd=out)
+    proc = _run(
+        [
+            "--model",
+            test_model_path,
+            "--random",
+            "3",
+            "--pose",
+            "demo",
+            "--out",
+            str(out),
+            "--resolution",
+            "160",
+            "--export",
+            "fbx,glb",
+            "--expression",
+            "jawOpen=0.5",
+        ],
+        cwd=out,
+    )
     return proc, out
 
 
@@ -80,8 +97,9 @@ def test_blend_reopens_with_working_drivers(headless_run, test_model_path):
 def test_errors_exit_nonzero(tmp_path, test_model_path):
     proc = _run(["--model", test_model_path, "--preset", "nope", "--out", str(tmp_path), "--no-render"], cwd=tmp_path)
     assert proc.returncode == 2 and "no preset 'nope'" in proc.stdout
-    proc = _run(["--model", test_model_path, "--expression", "frown=1", "--out", str(tmp_path), "--no-render"],
-                cwd=tmp_path)
+    proc = _run(
+        ["--model", test_model_path, "--expression", "frown=1", "--out", str(tmp_path), "--no-render"], cwd=tmp_path
+    )
     assert proc.returncode == 2 and "no expression 'frown'" in proc.stdout
     proc = _run(["--export", "obj"], cwd=tmp_path)
     assert proc.returncode != 0 and "unknown export format" in proc.stderr
@@ -91,16 +109,33 @@ def test_blender_style_argv(monkeypatch):
     sys.path.insert(0, str(ROOT))
     from headless import make_human
 
-    monkeypatch.setattr(sys, "argv", ["blender", "--background", "--python", str(SCRIPT), "--", "--random", "5",
-                                      "--pose", "t", "--no-render"])
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        ["blender", "--background", "--python", str(SCRIPT), "--", "--random", "5", "--pose", "t", "--no-render"],
+    )
     args = make_human.parse_args()
     assert args.random == 5 and args.pose == "t" and args.no_render
 
 
 def test_headless_on_each_model_with_usd(model_path, model, tmp_path):
     """Every model (the default body included): no render, USD export read back by pxr."""
-    proc = _run(["--model", model_path, "--preset", model.preset_names[0], "--pose", "t", "--no-render",
-                 "--export", "usd", "--out", str(tmp_path)], cwd=tmp_path)
+    proc = _run(
+        [
+            "--model",
+            model_path,
+            "--preset",
+            model.preset_names[0],
+            "--pose",
+            "t",
+            "--no-render",
+            "--export",
+            "usd",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads((tmp_path / "ATLAS.json").read_text())
     assert summary["model"]["joints"] == model.num_joints and summary["pose"] == "t"

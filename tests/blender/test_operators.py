@@ -121,8 +121,13 @@ def test_reset_groups(test_model_path, rng):
     assert not p.skeletal_attributes[in_group].any() and p.skeletal_attributes[~in_group].any()
     egroup = rp.expression_group(rig.atlas.expression[0].name)
     assert bpy.ops.atlas.reset_params(group="EXPRESSION_GROUP", name=egroup) == {"FINISHED"}
-    for kind, field in (("SHAPE", "shape"), ("SKELETON", "skeleton"), ("EXPRESSION", "expression"),
-                        ("ATTRIBUTES", "skeletal_attributes"), ("POSE", "pose")):
+    for kind, field in (
+        ("SHAPE", "shape"),
+        ("SKELETON", "skeleton"),
+        ("EXPRESSION", "expression"),
+        ("ATTRIBUTES", "skeletal_attributes"),
+        ("POSE", "pose"),
+    ):
         assert bpy.ops.atlas.reset_params(group=kind) == {"FINISHED"}
         assert not getattr(api.get_params(rig), field).any(), kind
     assert api.get_params(rig).global_translation.any()

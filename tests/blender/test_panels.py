@@ -31,6 +31,7 @@ class Recorder:
             elif name == "operator":
                 entry.result = SimpleNamespace(idname=args[0])
             return entry.result
+
         return call
 
     # helpers for assertions

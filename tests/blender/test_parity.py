@@ -1,10 +1,10 @@
 """The Blender rig reproduces Model.forward, pose correctives included (evaluated live by the handlers)."""
 
 import numpy as np
+from atlas_bpy_helpers import random_params
 
 from atlas_addon import api
 from atlas_addon.core import Params
-from atlas_bpy_helpers import random_params
 
 N_SETS = 20
 TOL = 1e-5  # m (vertices) and matrix entries
@@ -47,8 +47,12 @@ def test_extreme_but_valid_values(model_path, model):
     import bpy
 
     rig = api.create_human(bpy.context, model=model_path)
-    p = Params(shape=np.full(model.num_shape, 5.0), expression=np.full(model.num_expression, 1.5),
-               skeleton=np.full(model.num_skeleton, -3.0), skeletal_attributes=np.full(model.num_attributes, 0.3))
+    p = Params(
+        shape=np.full(model.num_shape, 5.0),
+        expression=np.full(model.num_expression, 1.5),
+        skeleton=np.full(model.num_skeleton, -3.0),
+        skeletal_attributes=np.full(model.num_attributes, 0.3),
+    )
     api.set_params(rig, p)
     out = model.forward(api.get_params(rig), correctives=True)
     assert np.abs(api.evaluated_vertices(rig) - out.vertices).max() <= TOL
@@ -63,8 +67,11 @@ def test_small_driver_values_are_exact(model_path, model):
     from atlas_addon.core import rigplan as rp
 
     rig = api.create_human(bpy.context, model=model_path)
-    p = Params(skeleton=np.full(model.num_skeleton, 1e-3), skeletal_attributes=np.full(model.num_attributes, 2e-4),
-               shape=np.full(model.num_shape, 3e-5))
+    p = Params(
+        skeleton=np.full(model.num_skeleton, 1e-3),
+        skeletal_attributes=np.full(model.num_attributes, 2e-4),
+        shape=np.full(model.num_shape, 3e-5),
+    )
     api.set_params(rig, p)
     q = api.get_params(rig)
     plan = dp.plan_drivers(model, rp.plan_mesh(model))

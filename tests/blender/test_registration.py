@@ -3,24 +3,37 @@
 import bpy
 import numpy as np
 import pytest
+from atlas_bpy_helpers import random_params
 
 import atlas_addon
 from atlas_addon import api, registration
 from atlas_addon.core import Params
-from atlas_bpy_helpers import random_params
 
 
 def _state():
     return {
-        "classes": sorted(c.__name__ for c in registration.CLASSES if hasattr(bpy.types, c.__name__)
-                          or getattr(c, "is_registered", False)),
+        "classes": sorted(
+            c.__name__
+            for c in registration.CLASSES
+            if hasattr(bpy.types, c.__name__) or getattr(c, "is_registered", False)
+        ),
         "object_prop": hasattr(bpy.types.Object, "atlas"),
         "scene_prop": hasattr(bpy.types.Scene, "atlas"),
         "ops": sorted(n for n in dir(bpy.ops.atlas) if not n.startswith("_")),
         "handlers": [fn.__name__ for lst, fn in registration.HANDLERS if fn in lst],
-        "handler_counts": {name: len(getattr(bpy.app.handlers, name)) for name in
-                           ("load_pre", "load_post", "undo_post", "redo_post", "depsgraph_update_pre",
-                            "depsgraph_update_post", "frame_change_pre", "frame_change_post")},
+        "handler_counts": {
+            name: len(getattr(bpy.app.handlers, name))
+            for name in (
+                "load_pre",
+                "load_post",
+                "undo_post",
+                "redo_post",
+                "depsgraph_update_pre",
+                "depsgraph_update_post",
+                "frame_change_pre",
+                "frame_change_post",
+            )
+        },
     }
 
 
@@ -53,8 +66,9 @@ def test_works_after_factory_settings(test_model_path):
     rig = api.create_human(bpy.context, model=test_model_path)
     model = api.model_of(rig)
     api.set_params(rig, Params(skeleton=[1.0], shape=[1.0]))
-    np.testing.assert_allclose(api.evaluated_vertices(rig),
-                               model.forward(api.get_params(rig), correctives=True).vertices, atol=1e-5)
+    np.testing.assert_allclose(
+        api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=1e-5
+    )
 
 
 def test_save_and_reopen(model_path, model, rng, tmp_path):

@@ -82,8 +82,10 @@ def test_shape_keys(model_path, model):
         np.testing.assert_allclose(co, rp.shape_key_coordinates(model, spec), atol=1e-6)
     corr = kbs[rp.CORRECTIVE_KEY]
     assert corr.value == 1.0 and corr.lock_shape
-    np.testing.assert_array_equal(mesh_io.read_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY),
-                                  mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY))
+    np.testing.assert_array_equal(
+        mesh_io.read_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY),
+        mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY),
+    )
     assert corr.mute == (not model.has_correctives)
 
 
@@ -109,7 +111,7 @@ def test_corrective_hook_writes_offsets(model_path, model):
 
 
 def _check_corrective_hook(model_path, model):
-    rig, body = _build(model_path)
+    rig, _body = _build(model_path)
     rig.atlas.has_correctives = True  # the hook must work even before a model has correctives
     rig.atlas.correctives = True
     offsets = np.zeros((model.num_vertices, 3), dtype=np.float32)
@@ -123,12 +125,13 @@ def _check_corrective_hook(model_path, model):
 
 def test_bones_pointing_near_minus_y_keep_their_rest_frame(tmp_path):
     """Blender rebuilds bone matrices imprecisely near -Y (~1e-5 of roll); the builder compensates."""
+    from atlas_bpy_helpers import random_params
+
     from atlas_addon.core.frames import aligned_frame
     from atlas_addon.core.model import Model
     from atlas_addon.core.rotation import matrix_to_quat_xyzw
     from atlas_addon.core.testing import make_test_model
     from atlas_addon.rig.builder import BuildReport
-    from atlas_bpy_helpers import random_params
 
     m = make_test_model()
     arrays = dict(m.arrays)

@@ -32,11 +32,30 @@ from tools.mh import macros as MC
 from tools.mh import skeleton as SK
 
 SAMPLE_INDEPENDENT = (
-    "faces", "polygon_sizes", "polygon_vertices", "polygon_uvs", "skin_indices", "skin_weights",
-    "expression_offsets", "expression_vertices", "expression_deltas", "keypoint_indices", "keypoint_weights",
-    "vertex_mirror", "joint_mirror", "attribute_mirror", "joint_parents", "pose_limit_min", "pose_limit_max",
-    "attribute_translation_joints", "attribute_translation_attributes", "attribute_scale_joints",
-    "attribute_scale_attributes", "attribute_scale_weights", "end_site_parents", "skeleton_mean",
+    "faces",
+    "polygon_sizes",
+    "polygon_vertices",
+    "polygon_uvs",
+    "skin_indices",
+    "skin_weights",
+    "expression_offsets",
+    "expression_vertices",
+    "expression_deltas",
+    "keypoint_indices",
+    "keypoint_weights",
+    "vertex_mirror",
+    "joint_mirror",
+    "attribute_mirror",
+    "joint_parents",
+    "pose_limit_min",
+    "pose_limit_max",
+    "attribute_translation_joints",
+    "attribute_translation_attributes",
+    "attribute_scale_joints",
+    "attribute_scale_attributes",
+    "attribute_scale_weights",
+    "end_site_parents",
+    "skeleton_mean",
 )
 
 
@@ -59,7 +78,7 @@ def wheel(wheel_path):
 
 @pytest.fixture(scope="module")
 def reduced(wheel_path):
-    arrays, meta, diag = B.build(wheel_path, B.BuildConfig(train=120), log=lambda *a: None)
+    arrays, meta, _diag = B.build(wheel_path, B.BuildConfig(train=120), log=lambda *a: None)
     return arrays, meta
 
 
@@ -151,8 +170,19 @@ def test_reduced_rebuild_matches_committed(reduced, committed):
         cos = np.linalg.svd(qa.T @ qb, compute_uv=False)
         assert cos.min() > tol, (key, cos)
     cm = fmt.parse_metadata(committed)
-    for field in ("joint_names", "attribute_names", "attribute_kinds", "attribute_groups", "expression_names",
-                  "keypoint_names", "preset_names", "end_site_names", "lod_names", "license", "credits"):
+    for field in (
+        "joint_names",
+        "attribute_names",
+        "attribute_kinds",
+        "attribute_groups",
+        "expression_names",
+        "keypoint_names",
+        "preset_names",
+        "end_site_names",
+        "lod_names",
+        "license",
+        "credits",
+    ):
         assert meta[field] == cm[field], field
 
 
@@ -171,9 +201,15 @@ def test_build_is_deterministic(reduced, wheel_path):
 def test_full_rebuild_byte_identical(wheel_path, committed):
     meta_c = fmt.parse_metadata(committed)
     s = meta_c["provenance"]["settings"]
-    cfg = B.BuildConfig(train=s["train"], seed=s["seed"], num_shape=s["num_shape"], num_skeleton=s["num_skeleton"],
-                        ridge=s["ridge"], template_iterations=s["template_iterations"])
-    arrays, meta, _ = B.build(wheel_path, cfg, log=lambda *a: None)
+    cfg = B.BuildConfig(
+        train=s["train"],
+        seed=s["seed"],
+        num_shape=s["num_shape"],
+        num_skeleton=s["num_skeleton"],
+        ridge=s["ridge"],
+        template_iterations=s["template_iterations"],
+    )
+    arrays, _meta, _ = B.build(wheel_path, cfg, log=lambda *a: None)
     for k in committed:
         if k == "metadata" or k.startswith("corrective_"):
             continue
@@ -225,12 +261,15 @@ def test_skeleton_definition():
     assert sum(a.kind == "scale" for a in SK.ATTRIBUTES) == 15
     assert sum(a.kind == "length" for a in SK.ATTRIBUTES) == 61
     # every joint offset can change: a length attribute or a scaled parent space
-    S, T = SK.attribute_matrices()
+    _S, T = SK.attribute_matrices()
     no_length = {SK.JOINT_NAMES[j] for j in np.nonzero(T.sum(axis=1) == 0)[0]}
     assert no_length == {"root", "jaw", "eye_l", "eye_r", "subtalar_l", "subtalar_r"}
     for side in ("l", "r"):
-        hand = [j for j in SK.JOINT_NAMES if j.endswith("_" + side)
-                and j.split("_")[0] in ("thumb", "index", "middle", "ring", "pinky")]
+        hand = [
+            j
+            for j in SK.JOINT_NAMES
+            if j.endswith("_" + side) and j.split("_")[0] in ("thumb", "index", "middle", "ring", "pinky")
+        ]
         assert len(hand) == 19
     lo, hi = SK.pose_limits()
     assert (lo <= hi).all()

@@ -56,7 +56,7 @@ def test_package_init_and_logger_have_no_top_level_bpy_import():
 def test_core_imports_with_bpy_blocked_in_a_fresh_interpreter():
     code = (
         "import sys, pkgutil, importlib\n"
-        "for m in %r: sys.modules[m] = None\n"
+        f"for m in {sorted(BLENDER_MODULES)!r}: sys.modules[m] = None\n"
         "import atlas_addon, atlas_addon.log, atlas_addon.core\n"
         "import atlas_addon.core as core\n"
         "names = [m.name for m in pkgutil.walk_packages(core.__path__, 'atlas_addon.core.')]\n"
@@ -64,10 +64,11 @@ def test_core_imports_with_bpy_blocked_in_a_fresh_interpreter():
         "from atlas_addon.core.testing import make_test_model\n"
         "m = make_test_model(ring=8, rings_per_tube=3)\n"
         "m.forward()\n"
-        "loaded = [k for k in sys.modules if k.split('.')[0] in %r and sys.modules[k] is not None]\n"
+        f"blocked = {sorted(BLENDER_MODULES)!r}\n"
+        "loaded = [k for k in sys.modules if k.split('.')[0] in blocked and sys.modules[k] is not None]\n"
         "assert not loaded, loaded\n"
         "print('OK', len(names))\n"
-    ) % (sorted(BLENDER_MODULES), sorted(BLENDER_MODULES))
+    )
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("OK")

@@ -159,7 +159,7 @@ def test_scale_attribute_scales_exactly_its_subtree(model):
         ell[a] = 0.5
         state0 = model.skeleton(Params())
         state1 = model.skeleton(Params(skeletal_attributes=ell))
-        s = 2.0 ** 0.5
+        s = 2.0**0.5
         others = [k for k in range(model.num_joints) if k not in sub]
         assert np.array_equal(state0.translations[others], state1.translations[others])
         rel0 = state0.translations[sub] - state0.translations[j]
@@ -228,7 +228,9 @@ def test_keypoints_are_the_regressor_applied_to_vertices_and_joints(model):
     i = model.keypoint_names.index("wrist_l")
     assert np.allclose(out.keypoints[i], out.joint_positions[model.joint_index("wrist_l")])
     k = model.keypoint_regressor
-    assert np.allclose(out.keypoints, k[:, :model.num_vertices] @ out.vertices + k[:, model.num_vertices:] @ out.joint_positions)
+    assert np.allclose(
+        out.keypoints, k[:, : model.num_vertices] @ out.vertices + k[:, model.num_vertices :] @ out.joint_positions
+    )
 
 
 def test_end_sites_follow_their_joint(model):
@@ -258,7 +260,7 @@ def test_incremental_correctives_equal_full_evaluation(model):
     state = net.new_state()
     rng = np.random.default_rng(9)
     pose = np.zeros((model.num_joints, 3))
-    for step in range(40):
+    for _ in range(40):
         j = int(rng.integers(1, model.num_joints))
         pose[j] = rng.normal(0, 0.6, 3)
         state.update(pose)
@@ -293,16 +295,18 @@ def test_mhr_style_single_dense_group_is_supported():
     w1 = rng.normal(0, 1, rows.size)
     w2 = rng.normal(0, 1e-3, (H, V, 3))
     arrays = dict(base.arrays)
-    arrays.update({
-        "corrective_feature_joints": np.arange(2, base.num_joints, dtype=np.int32),
-        "corrective_layer1_indices": np.array([rows, cols], dtype=np.int32),
-        "corrective_layer1_weights": w1.astype(np.float32),
-        "corrective_layer1_bias": np.zeros(H, dtype=np.float32),
-        "corrective_group_hidden_offsets": np.array([0, H], dtype=np.int32),
-        "corrective_group_vertex_offsets": np.array([0, V], dtype=np.int32),
-        "corrective_group_vertices": np.arange(V, dtype=np.int32),
-        "corrective_group_weights": w2.astype(np.float32).reshape(-1),
-    })
+    arrays.update(
+        {
+            "corrective_feature_joints": np.arange(2, base.num_joints, dtype=np.int32),
+            "corrective_layer1_indices": np.array([rows, cols], dtype=np.int32),
+            "corrective_layer1_weights": w1.astype(np.float32),
+            "corrective_layer1_bias": np.zeros(H, dtype=np.float32),
+            "corrective_group_hidden_offsets": np.array([0, H], dtype=np.int32),
+            "corrective_group_vertex_offsets": np.array([0, V], dtype=np.int32),
+            "corrective_group_vertices": np.arange(V, dtype=np.int32),
+            "corrective_group_weights": w2.astype(np.float32).reshape(-1),
+        }
+    )
     m = Model.from_arrays(arrays, base.metadata)
     pose = rng.normal(0, 0.5, (m.num_joints, 3))
     f = rot6d_feature(pose[2:]).reshape(-1)
@@ -353,9 +357,17 @@ def test_mhr_synthetic_rig_unit_test():
         "attribute_scale_attributes": np.zeros(0, dtype=np.int32),
         "attribute_scale_weights": np.zeros(0, dtype=np.float32),
     }
-    meta = {"format": fmt.FORMAT_NAME, "format_version": 1, "name": "mhr-unit", "units": "m",
-            "axes": {"up": "+Z", "forward": "-Y"}, "license": "CC0-1.0", "joint_names": ["a", "b"],
-            "attribute_names": ["tx"], "attribute_kinds": ["length"]}
+    meta = {
+        "format": fmt.FORMAT_NAME,
+        "format_version": 1,
+        "name": "mhr-unit",
+        "units": "m",
+        "axes": {"up": "+Z", "forward": "-Y"},
+        "license": "CC0-1.0",
+        "joint_names": ["a", "b"],
+        "attribute_names": ["tx"],
+        "attribute_kinds": ["length"],
+    }
     m = Model.from_arrays(arrays, meta)
     assert np.allclose(m.inverse_bind[:, :3, 3], [[0, 0, 0], [-1, 0, 0]])
     out = m.forward(Params(shape=[0.5], skeletal_attributes=[1.0]))
@@ -379,8 +391,13 @@ def test_lod_mapping_and_hand_pca(model):
     _, idx, _ = model.lod("half")
     assert np.allclose(lod, out.vertices[idx[:, 0]])
     arrays = dict(model.arrays)
-    arrays.update({"hand_pca_left_joints": np.array([8], np.int32), "hand_pca_left_mean": np.array([0.1, 0, 0]),
-                   "hand_pca_left_components": np.array([[0, 1.0, 0]])})
+    arrays.update(
+        {
+            "hand_pca_left_joints": np.array([8], np.int32),
+            "hand_pca_left_mean": np.array([0.1, 0, 0]),
+            "hand_pca_left_components": np.array([[0, 1.0, 0]]),
+        }
+    )
     m = Model.from_arrays(arrays, model.metadata)
     p = m.apply_hand_pca(Params(), "left", [0.5])
     assert np.allclose(p.pose[8], [0.1, 0.5, 0])

@@ -47,7 +47,7 @@ def test_rest_pose_reproduces_rest_surface(setup):
     pose = np.zeros((model.num_joints, 3))
     # float32 skin weights sum to 1 only to ~1e-7, so LBS itself is exact to ~1e-7 m at rest
     assert np.abs(deformer.reference(pose) - deformer.rest).max() < 1e-6
-    delta, lbs, ref = deformer.targets(pose)
+    delta, _lbs, _ref = deformer.targets(pose)
     assert np.abs(delta).max() < 1e-6
 
 
@@ -76,7 +76,7 @@ def test_reference_keeps_elbow_and_knee_volume(setup):
 
 def test_reference_has_no_candy_wrapper(setup):
     model, deformer, cache = setup
-    sc, = _scenarios(model, deformer, "twist", ("wrist_l",))
+    (sc,) = _scenarios(model, deformer, "twist", ("wrist_l",))
     v = evaluate_scenario(cache, sc, {"lbs": deformer.lbs(sc.pose), "ref": deformer.reference(sc.pose)})
     assert v["lbs"]["radius_ratio_min"] < 0.75
     assert v["ref"]["radius_ratio_min"] > 0.85 and abs(v["ref"]["radius_ratio_mean"] - 1.0) < 0.1
@@ -94,8 +94,22 @@ def test_reference_is_local(setup):
 def test_mesh_helpers():
     # a closed unit cube made of triangles: volume 1; geodesics along the edges
     v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
-    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5],
-                  [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    f = np.array(
+        [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ]
+    )
     assert region_volume(v, f) == pytest.approx(1.0)
     # open box (no top): closing the boundary loop with a fan gives the same volume
     assert region_volume(v, f[[0, 1, 4, 5, 6, 7, 8, 9, 10, 11]]) == pytest.approx(1.0)

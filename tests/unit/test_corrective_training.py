@@ -9,7 +9,7 @@ from atlas_addon.core.testing import make_test_model
 from tools.correctives.pipeline import train_correctives, with_correctives
 from tools.correctives.reference import ReferenceDeformer, ReferenceSettings
 from tools.correctives.regions import dense_skin, side_of_joints
-from tools.correctives.training import CM, GroupParams, TrainSettings, loss_and_grads
+from tools.correctives.training import GroupParams, TrainSettings, loss_and_grads
 
 SMALL = TrainSettings(num_train=320, num_holdout=40, steps=450, batch=32, hidden=8, seed=3)
 
@@ -20,15 +20,29 @@ def test_gradients_match_finite_differences():
     params = []
     for k, n in ((12, 5), (6, 4)):
         loc = np.sort(rng.choice(U, n, replace=False))
-        params.append(GroupParams(W=rng.normal(size=(c, k)), P=rng.normal(size=(n, 3, c)),
-                                  A=rng.uniform(-0.3, 1.0, n), loc=loc, vertices=loc.copy()))
+        params.append(
+            GroupParams(
+                W=rng.normal(size=(c, k)),
+                P=rng.normal(size=(n, 3, c)),
+                A=rng.uniform(-0.3, 1.0, n),
+                loc=loc,
+                vertices=loc.copy(),
+            )
+        )
     # a group whose mask lost every vertex must still work (L1 can empty a mask)
-    params.append(GroupParams(W=rng.normal(size=(c, 6)), P=np.zeros((0, 3, c)), A=np.zeros(0),
-                              loc=np.zeros(0, dtype=np.int64), vertices=np.zeros(0, dtype=np.int64)))
+    params.append(
+        GroupParams(
+            W=rng.normal(size=(c, 6)),
+            P=np.zeros((0, 3, c)),
+            A=np.zeros(0),
+            loc=np.zeros(0, dtype=np.int64),
+            vertices=np.zeros(0, dtype=np.int64),
+        )
+    )
     xs = [rng.normal(size=(B, 12)), rng.normal(size=(B, 6)), rng.normal(size=(B, 6))]
     target = rng.normal(size=(U, 3, B))
     l1, l2 = 0.05, 0.01
-    loss, _, grads = loss_and_grads(params, xs, target, l1, l2)
+    _loss, _, grads = loss_and_grads(params, xs, target, l1, l2)
     eps = 1e-6
     assert not grads[2][0].any() and grads[2][1].size == 0
     for g, prm in enumerate(params[:2]):
@@ -56,7 +70,7 @@ def trained():
 
 
 def test_training_reduces_heldout_error(trained):
-    model, result, corrected = trained
+    _model, result, corrected = trained
     d = result.deformer
     e_lbs, e_cor = [], []
     for pose in result.holdout_poses:
@@ -111,7 +125,7 @@ def test_network_is_sparse_and_stored_per_joint(trained):
 
 
 def test_file_roundtrip_equals_training_side_forward(trained, tmp_path):
-    model, result, corrected = trained
+    _model, result, corrected = trained
     path = tmp_path / "m.npz"
     fmt.write_npz(path, corrected.arrays, corrected.metadata)
     loaded = Model.from_file(path)
@@ -160,21 +174,31 @@ def test_shipped_correctives_rest_and_locality():
 
 
 def test_shipped_correctives_reduce_heldout_error():
-    from tools.correctives.report import posed_with, settings_from_metadata
     from tools.correctives.pipeline import strip_correctives
+    from tools.correctives.report import posed_with, settings_from_metadata
 
     model = _default_with_correctives()
-    ref_s, tr_s = settings_from_metadata(model)
+    ref_s, _tr_s = settings_from_metadata(model)
     base = Model.from_arrays(strip_correctives(model.arrays), model.metadata)
     d = ReferenceDeformer(base, ref_s)
     J = model.num_joints
     poses = []
-    for name, ax, deg in (("elbow_l", 0, 110), ("knee_r", 0, 100), ("shoulder_l", 2, 40), ("hip_l", 0, 70),
-                          ("forearm_twist_r", 1, 60), ("spine_02", 0, 25), ("index_01_l", 0, 70), ("neck_02", 0, 20)):
+    for name, ax, deg in (
+        ("elbow_l", 0, 110),
+        ("knee_r", 0, 100),
+        ("shoulder_l", 2, 40),
+        ("hip_l", 0, 70),
+        ("forearm_twist_r", 1, 60),
+        ("spine_02", 0, 25),
+        ("index_01_l", 0, 70),
+        ("neck_02", 0, 20),
+    ):
         if name in model.joint_names:
             p = np.zeros((J, 3))
             j = model.joint_index(name)
-            p[j, ax] = np.clip(np.radians(deg), base.arrays["pose_limit_min"][j, ax], base.arrays["pose_limit_max"][j, ax])
+            p[j, ax] = np.clip(
+                np.radians(deg), base.arrays["pose_limit_min"][j, ax], base.arrays["pose_limit_max"][j, ax]
+            )
             poses.append(p)
     e_lbs = e_cor = 0.0
     for pose in poses:

@@ -23,15 +23,58 @@ from tools.mh import skeleton as SK
 REPO = Path(__file__).resolve().parents[2]
 MIRROR_X = np.array([-1.0, 1.0, 1.0])
 ARKIT = {
-    "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight", "cheekPuff",
-    "cheekSquintLeft", "cheekSquintRight", "eyeBlinkLeft", "eyeBlinkRight", "eyeLookDownLeft", "eyeLookDownRight",
-    "eyeLookInLeft", "eyeLookInRight", "eyeLookOutLeft", "eyeLookOutRight", "eyeLookUpLeft", "eyeLookUpRight",
-    "eyeSquintLeft", "eyeSquintRight", "eyeWideLeft", "eyeWideRight", "jawForward", "jawLeft", "jawOpen", "jawRight",
-    "mouthClose", "mouthDimpleLeft", "mouthDimpleRight", "mouthFrownLeft", "mouthFrownRight", "mouthFunnel",
-    "mouthLeft", "mouthLowerDownLeft", "mouthLowerDownRight", "mouthPressLeft", "mouthPressRight", "mouthPucker",
-    "mouthRight", "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthSmileLeft",
-    "mouthSmileRight", "mouthStretchLeft", "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
-    "noseSneerLeft", "noseSneerRight", "tongueOut",
+    "browDownLeft",
+    "browDownRight",
+    "browInnerUp",
+    "browOuterUpLeft",
+    "browOuterUpRight",
+    "cheekPuff",
+    "cheekSquintLeft",
+    "cheekSquintRight",
+    "eyeBlinkLeft",
+    "eyeBlinkRight",
+    "eyeLookDownLeft",
+    "eyeLookDownRight",
+    "eyeLookInLeft",
+    "eyeLookInRight",
+    "eyeLookOutLeft",
+    "eyeLookOutRight",
+    "eyeLookUpLeft",
+    "eyeLookUpRight",
+    "eyeSquintLeft",
+    "eyeSquintRight",
+    "eyeWideLeft",
+    "eyeWideRight",
+    "jawForward",
+    "jawLeft",
+    "jawOpen",
+    "jawRight",
+    "mouthClose",
+    "mouthDimpleLeft",
+    "mouthDimpleRight",
+    "mouthFrownLeft",
+    "mouthFrownRight",
+    "mouthFunnel",
+    "mouthLeft",
+    "mouthLowerDownLeft",
+    "mouthLowerDownRight",
+    "mouthPressLeft",
+    "mouthPressRight",
+    "mouthPucker",
+    "mouthRight",
+    "mouthRollLower",
+    "mouthRollUpper",
+    "mouthShrugLower",
+    "mouthShrugUpper",
+    "mouthSmileLeft",
+    "mouthSmileRight",
+    "mouthStretchLeft",
+    "mouthStretchRight",
+    "mouthUpperUpLeft",
+    "mouthUpperUpRight",
+    "noseSneerLeft",
+    "noseSneerRight",
+    "tongueOut",
 }
 
 
@@ -57,8 +100,15 @@ def test_provenance_and_credits(model):
     assert len(prov["wheel_sha256"]) == 64
     assert prov["settings"]["num_skeleton"] == 16 and prov["build_date"] and prov["tool_version"]
     credits = json.dumps(meta["credits"])
-    for who in ("Data Collection AB", "Joel Palmius", "Jonas Hauquier", "Mika Suominen", "NAVER", "Apache-2.0",
-                "CC0-1.0"):
+    for who in (
+        "Data Collection AB",
+        "Joel Palmius",
+        "Jonas Hauquier",
+        "Mika Suominen",
+        "NAVER",
+        "Apache-2.0",
+        "CC0-1.0",
+    ):
         assert who in credits
     side = json.loads(default_model_path().with_suffix(".provenance.json").read_text())
     assert side["provenance"]["wheel_sha256"] == prov["wheel_sha256"]
@@ -80,7 +130,7 @@ def test_counts_and_topology(model):
     sizes, corners = model.polygons
     assert (sizes == 4).all() and sizes.size == 13742
     assert model.polygon_uvs.shape == (corners.size, 2)
-    assert 0.0 <= model.polygon_uvs.min() and model.polygon_uvs.max() <= 1.0
+    assert model.polygon_uvs.min() >= 0.0 and model.polygon_uvs.max() <= 1.0
     # helper geometry removed: every vertex is used by a polygon
     assert np.unique(corners).size == model.num_vertices
     # triangles counter-clockwise from outside: positive enclosed volume of the body part
@@ -132,8 +182,9 @@ def test_skin_weights(model):
 def test_surface_and_expression_never_move_joints(model):
     rng = np.random.default_rng(1)
     for _ in range(3):
-        base = Params(skeleton=rng.normal(size=16), pose=rng.normal(0, 0.3, (77, 3)),
-                      skeletal_attributes=rng.normal(0, 0.05, 76))
+        base = Params(
+            skeleton=rng.normal(size=16), pose=rng.normal(0, 0.3, (77, 3)), skeletal_attributes=rng.normal(0, 0.05, 76)
+        )
         ref = model.forward(base).joint_matrices
         p = base.copy()
         p.shape = rng.normal(0, 3, model.num_shape)
@@ -162,9 +213,14 @@ def test_mirrored_parameters_give_the_mirrored_body(model):
     lo, hi = model.arrays["pose_limit_min"], model.arrays["pose_limit_max"]
     pose = rng.uniform(lo, hi) * 0.5
     pose[:2] = rng.normal(0, 0.2, (2, 3))
-    p = Params(shape=rng.normal(size=model.num_shape), skeleton=rng.normal(size=16), pose=pose,
-               skeletal_attributes=rng.normal(0, 0.05, 76), global_rotation=[0.1, 0.2, -0.3],
-               global_translation=[0.3, 0.1, 0.0])
+    p = Params(
+        shape=rng.normal(size=model.num_shape),
+        skeleton=rng.normal(size=16),
+        pose=pose,
+        skeletal_attributes=rng.normal(0, 0.05, 76),
+        global_rotation=[0.1, 0.2, -0.3],
+        global_translation=[0.3, 0.1, 0.0],
+    )
     a = model.forward(p, correctives=False)
     b = model.forward(mirror_params(model, p), correctives=False)
     vm, jm, _ = model.mirror()
@@ -183,6 +239,7 @@ def _moved(model, joint, axis, angle, target):
         if target in names:
             return model.end_site_positions(o.skeleton)[names.index(target)]
         return o.joint_positions[model.joint_index(target)]
+
     return where(Params(pose=pose)) - where(Params())
 
 

@@ -25,8 +25,12 @@ def plan(model):
 def _values(model, p: Params) -> dict[str, float]:
     p = p.resolved(model)
     vals = {}
-    for kind, vec in (("shape", p.shape), ("expression", p.expression), ("skeleton", p.skeleton),
-                      ("attribute", p.skeletal_attributes)):
+    for kind, vec in (
+        ("shape", p.shape),
+        ("expression", p.expression),
+        ("skeleton", p.skeleton),
+        ("attribute", p.skeletal_attributes),
+    ):
         for i, v in enumerate(vec):
             vals[dp.PARAM_PATHS[kind].format(i=i)] = float(v)
     return vals
@@ -34,11 +38,14 @@ def _values(model, p: Params) -> dict[str, float]:
 
 def _random_params(model, rng) -> Params:
     return Params(
-        shape=rng.normal(0, 1.5, model.num_shape), expression=rng.uniform(0, 1, model.num_expression),
+        shape=rng.normal(0, 1.5, model.num_shape),
+        expression=rng.uniform(0, 1, model.num_expression),
         skeleton=rng.normal(0, 1.5, model.num_skeleton),
         skeletal_attributes=rng.normal(0, 0.15, model.num_attributes),
         pose=rng.normal(0, 0.4, (model.num_joints, 3)),
-        global_rotation=rng.normal(0, 0.5, 3), global_translation=rng.normal(0, 1, 3))
+        global_rotation=rng.normal(0, 0.5, 3),
+        global_translation=rng.normal(0, 1, 3),
+    )
 
 
 def _channels(model, plan, p: Params, use_expressions=False):
@@ -103,8 +110,9 @@ def test_bone_drivers_only_touch_location_and_scale(model, plan):
         assert 1 <= len(d.variables) <= 3
     for d in plan.of_kind("attribute"):  # ℓ from latents + direct attributes only (never surface params)
         assert d.owner == "KEY_DATA" and d.data_path == f'["{dp.ATTRIBUTE_PROPERTY}"]'
-        assert all(v.source == "RIG" and v.data_path.startswith(("atlas.skeleton[", "atlas.attributes["))
-                   for v in d.variables)
+        assert all(
+            v.source == "RIG" and v.data_path.startswith(("atlas.skeleton[", "atlas.attributes[")) for v in d.variables
+        )
     assert plan.array_properties == ((dp.ATTRIBUTE_PROPERTY, model.num_attributes),)
     assert not any("rotation" in d.data_path for d in plan.drivers)
 
@@ -182,6 +190,7 @@ def test_nonzero_skeleton_mean_becomes_a_constant():
     arrays = dict(m.arrays)
     arrays["skeleton_mean"] = np.linspace(-0.1, 0.1, m.num_attributes).astype(np.float32)
     from atlas_addon.core.model import Model
+
     m2 = Model.from_arrays(arrays, dict(m.metadata))
     plan = dp.plan_drivers(m2)
     loc, scl = _channels(m2, plan, Params(), use_expressions=True)
@@ -191,9 +200,20 @@ def test_nonzero_skeleton_mean_becomes_a_constant():
     assert any(d.constant != 0.0 for d in plan.of_kind("attribute"))
 
 
-@pytest.mark.parametrize("expr,ok", [("a", True), ("-.5*a+1e-5*b", True), ("exp(.69*a)", True),
-                                     ("a**2", False), ("a.real", False), ("__import__('os')", False),
-                                     ("x" * 300, False), ("max(a, 0.2) * 3", True), ("'s'", False)])
+@pytest.mark.parametrize(
+    "expr,ok",
+    [
+        ("a", True),
+        ("-.5*a+1e-5*b", True),
+        ("exp(.69*a)", True),
+        ("a**2", False),
+        ("a.real", False),
+        ("__import__('os')", False),
+        ("x" * 300, False),
+        ("max(a, 0.2) * 3", True),
+        ("'s'", False),
+    ],
+)
 def test_simple_subset_checker(expr, ok):
     assert dp.is_simple_subset(expr) is ok
 
@@ -203,8 +223,9 @@ def test_format_linear_and_evaluate():
     assert e == ".25+a-b-1.2345678e-5*c+3*d"
     v = dp.evaluate_expression(e, {"a": 1, "b": 2, "c": 1e5, "d": 0.5})
     assert v == pytest.approx(0.25 + 1 - 2 - 1.2345678 + 1.5)
-    assert dp.evaluate_expression(dp.format_linear(0.0, [(math.log(2), "a")], function="exp"), {"a": 1}) == \
-        pytest.approx(2.0, rel=1e-8)
+    assert dp.evaluate_expression(
+        dp.format_linear(0.0, [(math.log(2), "a")], function="exp"), {"a": 1}
+    ) == pytest.approx(2.0, rel=1e-8)
     assert dp.format_linear(0.0, []) == "0"
     names = dp.variable_names(60)
     assert len(set(names)) == 60 and names[:3] == ["a", "b", "c"] and names[26] == "a0"

@@ -21,8 +21,11 @@ def test_live_correctives_from_host_matrices_match_the_model(model):
     perm = rng.permutation(model.num_joints)  # host bone order differs from the model's
     live = LiveCorrectives(model, [model.joint_names[i] for i in perm])
     for _ in range(5):
-        p = Params(pose=rng.normal(0, 0.6, (model.num_joints, 3)), skeleton=rng.normal(size=model.num_skeleton),
-                   skeletal_attributes=rng.normal(0, 0.2, model.num_attributes))
+        p = Params(
+            pose=rng.normal(0, 0.6, (model.num_joints, 3)),
+            skeleton=rng.normal(size=model.num_skeleton),
+            skeletal_attributes=rng.normal(0, 0.2, model.num_attributes),
+        )
         delta = live.update_from_host(host_flat(model, p, perm))
         ref = model.correctives.evaluate(p.resolved(model).pose)
         assert delta is not None

@@ -60,58 +60,196 @@ CASES = [
     ("missing key of a present block", E.MissingKeyError, "expression_deltas", None, None, ("expression_deltas",)),
     ("extra key", E.UnexpectedKeyError, "betas", lambda a: {"betas": np.zeros(3)}, None, ()),
     ("wrong ndim", E.ShapeMismatchError, "template", lambda a: {"template": a["template"][:, :2]}, None, ()),
-    ("inconsistent V", E.ShapeMismatchError, "skin_weights",
-     lambda a: {"skin_weights": a["skin_weights"][:-1]}, None, ()),
-    ("too many influences", E.ShapeMismatchError, "skin_indices",
-     lambda a: {"skin_indices": np.zeros((a["template"].shape[0], 9), np.int32),
-                "skin_weights": np.full((a["template"].shape[0], 9), 1 / 9, np.float32)}, None, ()),
+    (
+        "inconsistent V",
+        E.ShapeMismatchError,
+        "skin_weights",
+        lambda a: {"skin_weights": a["skin_weights"][:-1]},
+        None,
+        (),
+    ),
+    (
+        "too many influences",
+        E.ShapeMismatchError,
+        "skin_indices",
+        lambda a: {
+            "skin_indices": np.zeros((a["template"].shape[0], 9), np.int32),
+            "skin_weights": np.full((a["template"].shape[0], 9), 1 / 9, np.float32),
+        },
+        None,
+        (),
+    ),
     ("float faces", E.DTypeMismatchError, "faces", lambda a: {"faces": a["faces"].astype(np.float32)}, None, ()),
-    ("half template", E.DTypeMismatchError, "template", lambda a: {"template": a["template"].astype(np.float16)}, None, ()),
-    ("NaN", E.NonFiniteError, "shape_basis",
-     lambda a: {"shape_basis": np.where(np.arange(a["shape_basis"].size).reshape(a["shape_basis"].shape) == 5,
-                                        np.nan, a["shape_basis"]).astype(np.float32)}, None, ()),
-    ("Inf", E.NonFiniteError, "joint_offsets",
-     lambda a: {"joint_offsets": np.where(np.eye(a["joint_offsets"].shape[0], 3) > 0, np.inf, a["joint_offsets"])}, None, ()),
-    ("parent after child", E.TopologyError, "joint_parents",
-     lambda a: {"joint_parents": np.r_[a["joint_parents"][:3], [5], a["joint_parents"][4:]].astype(np.int32)}, None, ()),
-    ("no root first", E.TopologyError, "joint_parents",
-     lambda a: {"joint_parents": np.r_[[0], a["joint_parents"][1:]].astype(np.int32)}, None, ()),
-    ("skin index out of range", E.IndexRangeError, "skin_indices",
-     lambda a: {"skin_indices": np.where(np.arange(a["skin_indices"].size).reshape(a["skin_indices"].shape) == 7,
-                                         99, a["skin_indices"]).astype(np.int32)}, None, ()),
+    (
+        "half template",
+        E.DTypeMismatchError,
+        "template",
+        lambda a: {"template": a["template"].astype(np.float16)},
+        None,
+        (),
+    ),
+    (
+        "NaN",
+        E.NonFiniteError,
+        "shape_basis",
+        lambda a: {
+            "shape_basis": np.where(
+                np.arange(a["shape_basis"].size).reshape(a["shape_basis"].shape) == 5, np.nan, a["shape_basis"]
+            ).astype(np.float32)
+        },
+        None,
+        (),
+    ),
+    (
+        "Inf",
+        E.NonFiniteError,
+        "joint_offsets",
+        lambda a: {"joint_offsets": np.where(np.eye(a["joint_offsets"].shape[0], 3) > 0, np.inf, a["joint_offsets"])},
+        None,
+        (),
+    ),
+    (
+        "parent after child",
+        E.TopologyError,
+        "joint_parents",
+        lambda a: {"joint_parents": np.r_[a["joint_parents"][:3], [5], a["joint_parents"][4:]].astype(np.int32)},
+        None,
+        (),
+    ),
+    (
+        "no root first",
+        E.TopologyError,
+        "joint_parents",
+        lambda a: {"joint_parents": np.r_[[0], a["joint_parents"][1:]].astype(np.int32)},
+        None,
+        (),
+    ),
+    (
+        "skin index out of range",
+        E.IndexRangeError,
+        "skin_indices",
+        lambda a: {
+            "skin_indices": np.where(
+                np.arange(a["skin_indices"].size).reshape(a["skin_indices"].shape) == 7, 99, a["skin_indices"]
+            ).astype(np.int32)
+        },
+        None,
+        (),
+    ),
     ("face index out of range", E.IndexRangeError, "faces", lambda a: {"faces": a["faces"] + 10**6}, None, ()),
-    ("weights do not sum to 1", E.WeightSumError, "skin_weights",
-     lambda a: {"skin_weights": (a["skin_weights"] * 0.9).astype(np.float32)}, None, ()),
-    ("negative weight", E.WeightSumError, "skin_weights",
-     lambda a: {"skin_weights": np.where(np.arange(a["skin_weights"].size).reshape(a["skin_weights"].shape) == 0,
-                                         -0.5, a["skin_weights"]).astype(np.float32)}, None, ()),
-    ("corrective feature column out of range", E.IndexRangeError, "corrective_layer1_indices",
-     lambda a: {"corrective_layer1_indices": a["corrective_layer1_indices"] * np.array([[1], [100]], np.int32)}, None, ()),
-    ("corrective vertex out of range", E.IndexRangeError, "corrective_group_vertices",
-     lambda a: {"corrective_group_vertices": a["corrective_group_vertices"] + 10**6}, None, ()),
-    ("corrective weights length", E.ShapeMismatchError, "corrective_group_weights",
-     lambda a: {"corrective_group_weights": a["corrective_group_weights"][:-3]}, None, ()),
-    ("expression offsets", E.IndexRangeError, "expression_offsets",
-     lambda a: {"expression_offsets": a["expression_offsets"][::-1].copy()}, None, ()),
-    ("keypoint column out of range", E.IndexRangeError, "keypoint_indices",
-     lambda a: {"keypoint_indices": a["keypoint_indices"] * np.array([[1], [1000]], np.int32)}, None, ()),
-    ("mirror not an involution", E.IndexRangeError, "joint_mirror",
-     lambda a: {"joint_mirror": np.zeros_like(a["joint_mirror"])}, None, ()),
-    ("polygon corners", E.ShapeMismatchError, "polygon_vertices",
-     lambda a: {"polygon_vertices": a["polygon_vertices"][:-1], "polygon_uvs": a["polygon_uvs"][:-1]}, None, ()),
-    ("unnormalised quaternion", E.ShapeMismatchError, "joint_prerotations",
-     lambda a: {"joint_prerotations": a["joint_prerotations"] * 2}, None, ()),
-    ("prior size", E.ShapeMismatchError, "prior_mean",
-     lambda a: {"prior_mean": np.zeros(2), "prior_covariance": np.eye(2)}, None, ()),
+    (
+        "weights do not sum to 1",
+        E.WeightSumError,
+        "skin_weights",
+        lambda a: {"skin_weights": (a["skin_weights"] * 0.9).astype(np.float32)},
+        None,
+        (),
+    ),
+    (
+        "negative weight",
+        E.WeightSumError,
+        "skin_weights",
+        lambda a: {
+            "skin_weights": np.where(
+                np.arange(a["skin_weights"].size).reshape(a["skin_weights"].shape) == 0, -0.5, a["skin_weights"]
+            ).astype(np.float32)
+        },
+        None,
+        (),
+    ),
+    (
+        "corrective feature column out of range",
+        E.IndexRangeError,
+        "corrective_layer1_indices",
+        lambda a: {"corrective_layer1_indices": a["corrective_layer1_indices"] * np.array([[1], [100]], np.int32)},
+        None,
+        (),
+    ),
+    (
+        "corrective vertex out of range",
+        E.IndexRangeError,
+        "corrective_group_vertices",
+        lambda a: {"corrective_group_vertices": a["corrective_group_vertices"] + 10**6},
+        None,
+        (),
+    ),
+    (
+        "corrective weights length",
+        E.ShapeMismatchError,
+        "corrective_group_weights",
+        lambda a: {"corrective_group_weights": a["corrective_group_weights"][:-3]},
+        None,
+        (),
+    ),
+    (
+        "expression offsets",
+        E.IndexRangeError,
+        "expression_offsets",
+        lambda a: {"expression_offsets": a["expression_offsets"][::-1].copy()},
+        None,
+        (),
+    ),
+    (
+        "keypoint column out of range",
+        E.IndexRangeError,
+        "keypoint_indices",
+        lambda a: {"keypoint_indices": a["keypoint_indices"] * np.array([[1], [1000]], np.int32)},
+        None,
+        (),
+    ),
+    (
+        "mirror not an involution",
+        E.IndexRangeError,
+        "joint_mirror",
+        lambda a: {"joint_mirror": np.zeros_like(a["joint_mirror"])},
+        None,
+        (),
+    ),
+    (
+        "polygon corners",
+        E.ShapeMismatchError,
+        "polygon_vertices",
+        lambda a: {"polygon_vertices": a["polygon_vertices"][:-1], "polygon_uvs": a["polygon_uvs"][:-1]},
+        None,
+        (),
+    ),
+    (
+        "unnormalised quaternion",
+        E.ShapeMismatchError,
+        "joint_prerotations",
+        lambda a: {"joint_prerotations": a["joint_prerotations"] * 2},
+        None,
+        (),
+    ),
+    (
+        "prior size",
+        E.ShapeMismatchError,
+        "prior_mean",
+        lambda a: {"prior_mean": np.zeros(2), "prior_covariance": np.eye(2)},
+        None,
+        (),
+    ),
     ("names count", E.MetadataError, "metadata.joint_names", None, lambda m: m["joint_names"].pop(), ()),
     ("wrong units", E.MetadataError, "metadata.units", None, lambda m: m.update(units="cm"), ()),
     ("wrong axes", E.MetadataError, "metadata.axes", None, lambda m: m.update(axes={"up": "+Y", "forward": "+Z"}), ()),
     ("wrong format name", E.MetadataError, "metadata.format", None, lambda m: m.update(format="smplx"), ()),
     ("future version", E.MetadataError, "metadata.format_version", None, lambda m: m.update(format_version=99), ()),
-    ("bad attribute kind", E.MetadataError, "metadata.attribute_kinds", None,
-     lambda m: m["attribute_kinds"].__setitem__(0, "length"), ()),
-    ("lod weights", E.WeightSumError, "lod_half_weights",
-     lambda a: {"lod_half_weights": a["lod_half_weights"] * 2}, None, ()),
+    (
+        "bad attribute kind",
+        E.MetadataError,
+        "metadata.attribute_kinds",
+        None,
+        lambda m: m["attribute_kinds"].__setitem__(0, "length"),
+        (),
+    ),
+    (
+        "lod weights",
+        E.WeightSumError,
+        "lod_half_weights",
+        lambda a: {"lod_half_weights": a["lod_half_weights"] * 2},
+        None,
+        (),
+    ),
 ]
 
 
@@ -143,7 +281,7 @@ def test_missing_file(tmp_path):
 def test_pickled_object_array_is_refused_without_unpickling(tmp_path, good):
     class Boom:
         def __reduce__(self):
-            return (exec, ("import pathlib; pathlib.Path(%r).write_text('pwned')" % str(tmp_path / "pwned"),))
+            return (exec, ("import pathlib; pathlib.Path({!r}).write_text('pwned')".format(str(tmp_path / "pwned")),))
 
     arrays = dict(good[0])
     arrays["template"] = np.array([Boom()], dtype=object)
@@ -210,7 +348,17 @@ def test_every_key_is_documented():
     for templ in ("hand_pca_<side>_joints", "lod_<name>_faces"):
         assert templ in text
     documented_errors = set(re.findall(r"`(\w+Error)`", text))
-    for name in ("NotAZipError", "PickledDataError", "MissingKeyError", "UnexpectedKeyError", "ShapeMismatchError",
-                 "DTypeMismatchError", "NonFiniteError", "TopologyError", "IndexRangeError", "WeightSumError",
-                 "MetadataError"):
+    for name in (
+        "NotAZipError",
+        "PickledDataError",
+        "MissingKeyError",
+        "UnexpectedKeyError",
+        "ShapeMismatchError",
+        "DTypeMismatchError",
+        "NonFiniteError",
+        "TopologyError",
+        "IndexRangeError",
+        "WeightSumError",
+        "MetadataError",
+    ):
         assert name in documented_errors

@@ -9,8 +9,11 @@ from atlas_addon.core.testing import make_test_model
 def test_local_rotations_recover_the_pose_with_scaled_and_lengthened_bones():
     m = make_test_model(ring=8, rings_per_tube=3)
     rng = np.random.default_rng(0)
-    p = Params(pose=rng.normal(0, 0.7, (m.num_joints, 3)), skeleton=rng.normal(size=m.num_skeleton),
-               skeletal_attributes=rng.normal(0, 0.3, m.num_attributes))
+    p = Params(
+        pose=rng.normal(0, 0.7, (m.num_joints, 3)),
+        skeleton=rng.normal(size=m.num_skeleton),
+        skeletal_attributes=rng.normal(0, 0.3, m.num_attributes),
+    )
     posed = m.forward(p, correctives=False).joint_matrices
     rot = local_rotations(posed, m.joint_rest_matrices, m.joint_parents)
     assert np.allclose(rot, euler_xyz_to_matrix(p.pose), atol=1e-9)

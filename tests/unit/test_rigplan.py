@@ -20,14 +20,56 @@ def plan(model):
 
 
 # 77-joint default-body names (default_model_recipe.md §5), to check the classification rules
-DEFAULT_NAMES = (["root", "pelvis", "spine_01", "spine_02", "spine_03", "spine_04", "neck_01", "neck_02", "neck_03",
-                  "head", "jaw", "eye_l", "eye_r"]
-                 + [f"{n}_{s}" for s in "lr" for n in
-                    ["clavicle", "scapula", "shoulder", "upperarm_twist", "elbow", "forearm_twist", "wrist",
-                     "thumb1", "thumb2", "thumb3", "index_meta", "index1", "index2", "index3", "middle_meta",
-                     "middle1", "middle2", "middle3", "ring_meta", "ring1", "ring2", "ring3", "pinky_meta",
-                     "pinky1", "pinky2", "pinky3"]]
-                 + [f"{n}_{s}" for s in "lr" for n in ["hip", "thigh_twist", "knee", "talocrural", "subtalar", "ball"]])
+DEFAULT_NAMES = (
+    [
+        "root",
+        "pelvis",
+        "spine_01",
+        "spine_02",
+        "spine_03",
+        "spine_04",
+        "neck_01",
+        "neck_02",
+        "neck_03",
+        "head",
+        "jaw",
+        "eye_l",
+        "eye_r",
+    ]
+    + [
+        f"{n}_{s}"
+        for s in "lr"
+        for n in [
+            "clavicle",
+            "scapula",
+            "shoulder",
+            "upperarm_twist",
+            "elbow",
+            "forearm_twist",
+            "wrist",
+            "thumb1",
+            "thumb2",
+            "thumb3",
+            "index_meta",
+            "index1",
+            "index2",
+            "index3",
+            "middle_meta",
+            "middle1",
+            "middle2",
+            "middle3",
+            "ring_meta",
+            "ring1",
+            "ring2",
+            "ring3",
+            "pinky_meta",
+            "pinky1",
+            "pinky2",
+            "pinky3",
+        ]
+    ]
+    + [f"{n}_{s}" for s in "lr" for n in ["hip", "thigh_twist", "knee", "talocrural", "subtalar", "ball"]]
+)
 
 
 def test_bones_mirror_the_joints(model, plan):
@@ -94,17 +136,41 @@ def test_unknown_names_inherit_parent_region():
     assert rp._joint_collections(names, parents) == ["torso", "torso", "arms", "arms", "arms"]
 
 
-@pytest.mark.parametrize("name,side", [("wrist_l", "L"), ("hip_r", "R"), ("l_uparm", "L"), ("Hand.R", "R"),
-                                       ("spine_01", ""), ("browDownLeft", "L"), ("pelvis", "")])
+@pytest.mark.parametrize(
+    "name,side",
+    [
+        ("wrist_l", "L"),
+        ("hip_r", "R"),
+        ("l_uparm", "L"),
+        ("Hand.R", "R"),
+        ("spine_01", ""),
+        ("browDownLeft", "L"),
+        ("pelvis", ""),
+    ],
+)
 def test_joint_side(name, side):
     assert rp.joint_side(name) == side
 
 
-@pytest.mark.parametrize("name,group", [
-    ("browDownLeft", "brows"), ("browInnerUp", "brows"), ("eyeBlinkLeft", "eyes"), ("eyeLookInRight", "eyes"),
-    ("eyeWideLeft", "eyes"), ("jawOpen", "jaw"), ("jawForward", "jaw"), ("mouthSmileLeft", "mouth"),
-    ("mouthClose", "mouth"), ("cheekPuff", "cheeks/nose"), ("noseSneerLeft", "cheeks/nose"), ("tongueOut", "tongue"),
-    ("smileLeft", "mouth"), ("something", "other")])
+@pytest.mark.parametrize(
+    "name,group",
+    [
+        ("browDownLeft", "brows"),
+        ("browInnerUp", "brows"),
+        ("eyeBlinkLeft", "eyes"),
+        ("eyeLookInRight", "eyes"),
+        ("eyeWideLeft", "eyes"),
+        ("jawOpen", "jaw"),
+        ("jawForward", "jaw"),
+        ("mouthSmileLeft", "mouth"),
+        ("mouthClose", "mouth"),
+        ("cheekPuff", "cheeks/nose"),
+        ("noseSneerLeft", "cheeks/nose"),
+        ("tongueOut", "tongue"),
+        ("smileLeft", "mouth"),
+        ("something", "other"),
+    ],
+)
 def test_expression_groups(name, group):
     assert rp.expression_group(name) == group
 
@@ -189,7 +255,9 @@ def _segment_dirs(model, pose, chain, params=None):
     return up / np.linalg.norm(up), lo / np.linalg.norm(lo)
 
 
-@pytest.mark.parametrize("params", [None, Params(skeleton=[1.5, -1.0, 0.5], skeletal_attributes=np.linspace(-.2, .2, 20))])
+@pytest.mark.parametrize(
+    "params", [None, Params(skeleton=[1.5, -1.0, 0.5], skeletal_attributes=np.linspace(-0.2, 0.2, 20))]
+)
 def test_t_and_a_pose(model, params):
     chains = rp.arm_chains(model)
     assert [c.side for c in chains] == ["L", "R"]

@@ -11,8 +11,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Adjacency", "adjacency", "smooth", "vertex_normals", "tangent_frames", "geodesic_distance",
-           "region_volume", "penetration"]
+__all__ = [
+    "Adjacency",
+    "adjacency",
+    "geodesic_distance",
+    "penetration",
+    "region_volume",
+    "smooth",
+    "tangent_frames",
+    "vertex_normals",
+]
 
 
 @dataclass
@@ -99,8 +107,9 @@ def edge_lengths(x: np.ndarray, adj: Adjacency) -> np.ndarray:
     return np.linalg.norm(x[adj.nbr] - x[adj.src], axis=1)
 
 
-def geodesic_distance(x: np.ndarray, adj: Adjacency, sources: np.ndarray,
-                      allowed: np.ndarray | None = None, limit: float = np.inf) -> np.ndarray:
+def geodesic_distance(
+    x: np.ndarray, adj: Adjacency, sources: np.ndarray, allowed: np.ndarray | None = None, limit: float = np.inf
+) -> np.ndarray:
     """Multi-source Dijkstra on the edge graph (edge length = Euclidean length).
 
     Distances are 0 at ``sources``; vertices outside ``allowed`` (bool mask) are never entered;
@@ -192,14 +201,16 @@ class ClosedPatch:
             loops = boundary_loops(f)
         self.vertices = np.unique(f)
         self.faces = np.searchsorted(self.vertices, f)
-        caps = [lp for lp in loops]
-        self.cap = (np.searchsorted(self.vertices, np.concatenate(caps)) if caps else np.zeros((0, 2), np.int64))
-        self.cap_loop = np.concatenate([np.full(lp.shape[0], i) for i, lp in enumerate(caps)]) if caps else \
-            np.zeros(0, np.int64)
+        caps = list(loops)
+        self.cap = np.searchsorted(self.vertices, np.concatenate(caps)) if caps else np.zeros((0, 2), np.int64)
+        self.cap_loop = (
+            np.concatenate([np.full(lp.shape[0], i) for i, lp in enumerate(caps)]) if caps else np.zeros(0, np.int64)
+        )
         lv = [np.unique(lp) for lp in caps]
         self.loop_vertices = np.searchsorted(self.vertices, np.concatenate(lv)) if lv else np.zeros(0, np.int64)
-        self.loop_of_vertex = np.concatenate([np.full(v.size, i) for i, v in enumerate(lv)]) if lv else \
-            np.zeros(0, np.int64)
+        self.loop_of_vertex = (
+            np.concatenate([np.full(v.size, i) for i, v in enumerate(lv)]) if lv else np.zeros(0, np.int64)
+        )
         self.num_loops = len(caps)
         self.loop_counts = np.bincount(self.loop_of_vertex, minlength=self.num_loops).astype(np.float64)
 
@@ -210,8 +221,13 @@ class ClosedPatch:
         a, b, c = y[self.faces[:, 0]], y[self.faces[:, 1]], y[self.faces[:, 2]]
         vol = np.einsum("ij,ij->", a, _cross(b, c))
         if self.num_loops:
-            apex = np.stack([np.bincount(self.loop_of_vertex, weights=y[self.loop_vertices, k],
-                                         minlength=self.num_loops) for k in range(3)], axis=1)
+            apex = np.stack(
+                [
+                    np.bincount(self.loop_of_vertex, weights=y[self.loop_vertices, k], minlength=self.num_loops)
+                    for k in range(3)
+                ],
+                axis=1,
+            )
             apex /= self.loop_counts[:, None]
             p, q = y[self.cap[:, 1]], y[self.cap[:, 0]]
             vol += np.einsum("ij,ij->", p, _cross(q, apex[self.cap_loop]))
@@ -222,12 +238,19 @@ class ClosedPatch:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+    return np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        axis=1,
+    )
 
 
-def penetration(x: np.ndarray, normals: np.ndarray, query: np.ndarray, surface: np.ndarray,
-                exclude: np.ndarray, radius: float) -> tuple[int, float]:
+def penetration(
+    x: np.ndarray, normals: np.ndarray, query: np.ndarray, surface: np.ndarray, exclude: np.ndarray, radius: float
+) -> tuple[int, float]:
     """Self-intersection proxy: vertices of ``query`` lying behind a nearby surface vertex.
 
     For every query vertex q the nearest vertex s of ``surface`` with ``exclude[q, s]`` False

@@ -19,8 +19,16 @@ from .mesh import boundary_loops, penetration, region_volume, vertex_normals
 from .reference import ReferenceDeformer
 from .regions import children_of, dense_skin, joint_region, side_of_joints, subtree
 
-__all__ = ["body_part_of_vertices", "Scenario", "scenarios", "volume_region", "twist_ring", "evaluate_scenario",
-           "region_errors", "locality"]
+__all__ = [
+    "Scenario",
+    "body_part_of_vertices",
+    "evaluate_scenario",
+    "locality",
+    "region_errors",
+    "scenarios",
+    "twist_ring",
+    "volume_region",
+]
 
 PART_KEYWORDS = [
     ("hands", ("thumb", "index", "middle", "ring", "pinky", "finger", "meta", "hand")),
@@ -96,14 +104,21 @@ def scenarios(model: Model, deformer: ReferenceDeformer) -> list[Scenario]:
             return
         out.append(Scenario(f"{label} {abs(np.degrees(a)):.0f}°", kind, j, p, abs(np.degrees(a))))
 
-    for label, names in [("elbow flexion", ("elbow_l",)), ("knee flexion", ("knee_l",)),
-                         ("hip flexion", ("hip_l", "upperleg_l"))]:
+    for label, names in [
+        ("elbow flexion", ("elbow_l",)),
+        ("knee flexion", ("knee_l",)),
+        ("hip flexion", ("hip_l", "upperleg_l")),
+    ]:
         j = _first(model, *names)
         if j is not None:
             for deg in (90.0, 120.0):
                 add(label, "volume", j, 0, deg)
-    for label, names in [("forearm twist", ("forearm_twist_l",)), ("wrist twist", ("wrist_l",)),
-                         ("upper-arm twist", ("upperarm_twist_l",)), ("thigh twist", ("thigh_twist_l",))]:
+    for label, names in [
+        ("forearm twist", ("forearm_twist_l",)),
+        ("wrist twist", ("wrist_l",)),
+        ("upper-arm twist", ("upperarm_twist_l",)),
+        ("thigh twist", ("thigh_twist_l",)),
+    ]:
         j = _first(model, *names)
         if j is not None:
             add(label, "twist", j, 1, 90.0)
@@ -175,20 +190,26 @@ def evaluate_scenario(cache: RegionCache, sc: Scenario, surfaces: dict[str, np.n
         r0 = _axis_radius(d.rest[ring], s0[p], s0[sc.joint])
         for k, x in surfaces.items():
             ratio = _axis_radius(x[ring], st[p], st[sc.joint]) / np.maximum(r0, 1e-9)
-            out[k] = {"radius_ratio_mean": float(ratio.mean()), "radius_ratio_min": float(ratio.min()),
-                      "area_ratio": float((ratio ** 2).mean())}
+            out[k] = {
+                "radius_ratio_mean": float(ratio.mean()),
+                "radius_ratio_min": float(ratio.min()),
+                "area_ratio": float((ratio**2).mean()),
+            }
     else:
         reg = cache.region(sc.joint)
         par = int(m.joint_parents[sc.joint])
         sel = reg.segment | (cache.region(par).segment if par > 1 else False)
         verts = np.nonzero(sel)[0]
         rest = d.rest[verts]
-        exclude = ((rest[:, None, :] - rest[None, :, :]) ** 2).sum(-1) < 0.05 ** 2
+        exclude = ((rest[:, None, :] - rest[None, :, :]) ** 2).sum(-1) < 0.05**2
         for k, x in surfaces.items():
             nrm = vertex_normals(x, m.faces)
             n, depth = penetration(x, nrm, verts, verts, exclude, radius=0.03)
-            out[k] = {"penetrating_vertices": n, "penetration_depth_sum_mm": 1000.0 * depth,
-                      "query_vertices": int(verts.size)}
+            out[k] = {
+                "penetrating_vertices": n,
+                "penetration_depth_sum_mm": 1000.0 * depth,
+                "query_vertices": int(verts.size),
+            }
     return out
 
 
@@ -196,14 +217,17 @@ def region_errors(parts: np.ndarray, errors: dict[str, np.ndarray], affected: np
     """Per body part mean/max error (mm). ``errors[name]`` is (N, V) in metres; ``affected`` (N, V)
     marks vertices where the reference differs from LBS by more than 0.1 mm."""
     out: dict[str, dict] = {}
-    for part in ["all"] + sorted(set(parts.tolist())):
+    for part in ["all", *sorted(set(parts.tolist()))]:
         sel = np.ones(parts.size, dtype=bool) if part == "all" else parts == part
         row = {}
         for name, e in errors.items():
             ee = e[:, sel]
             aa = affected[:, sel]
-            row[name] = {"mean_mm": 1000.0 * float(ee.mean()), "max_mm": 1000.0 * float(ee.max()),
-                         "mean_affected_mm": 1000.0 * float(ee[aa].mean()) if aa.any() else 0.0}
+            row[name] = {
+                "mean_mm": 1000.0 * float(ee.mean()),
+                "max_mm": 1000.0 * float(ee.max()),
+                "mean_affected_mm": 1000.0 * float(ee[aa].mean()) if aa.any() else 0.0,
+            }
         out[part] = row
     return out
 
@@ -239,5 +263,10 @@ def locality(model: Model, evaluate, joint_name: str = "elbow_l", angles_deg=(45
                     worst_opp = max(worst_opp, float(delta[opposite].max()))
                 if head_mask.any():
                     worst_head = max(worst_head, float(delta[head_mask].max()))
-    return {"joint": joint_name, "max_opposite_side_mm": 1000.0 * worst_opp, "max_head_mm": 1000.0 * worst_head,
-            "opposite_vertices": int(opposite.sum()), "head_vertices": int(head_mask.sum())}
+    return {
+        "joint": joint_name,
+        "max_opposite_side_mm": 1000.0 * worst_opp,
+        "max_head_mm": 1000.0 * worst_head,
+        "opposite_vertices": int(opposite.sum()),
+        "head_vertices": int(head_mask.sum()),
+    }

@@ -12,11 +12,27 @@ from atlas_addon.core import model_format as fmt
 from atlas_addon.core.model import Model
 
 from .reference import ReferenceDeformer, ReferenceSettings
-from .training import (CM, CorrectiveProblem, FoldedNetwork, PoseSampler, Trainer, TrainSettings, build_problem,
-                       data_hash, generate_dataset)
+from .training import (
+    CM,
+    CorrectiveProblem,
+    FoldedNetwork,
+    PoseSampler,
+    Trainer,
+    TrainSettings,
+    build_problem,
+    data_hash,
+    generate_dataset,
+)
 
-__all__ = ["TrainResult", "train_correctives", "strip_correctives", "with_correctives", "holdout_poses",
-           "model_hash", "HOLDOUT_SEED_OFFSET"]
+__all__ = [
+    "HOLDOUT_SEED_OFFSET",
+    "TrainResult",
+    "holdout_poses",
+    "model_hash",
+    "strip_correctives",
+    "train_correctives",
+    "with_correctives",
+]
 
 HOLDOUT_SEED_OFFSET = 1000
 
@@ -39,39 +55,56 @@ def strip_correctives(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def model_hash(model: Model) -> str:
-    keys = ["template", "faces", "joint_parents", "joint_offsets", "joint_prerotations", "skin_indices",
-            "skin_weights", "pose_limit_min", "pose_limit_max"]
+    keys = [
+        "template",
+        "faces",
+        "joint_parents",
+        "joint_offsets",
+        "joint_prerotations",
+        "skin_indices",
+        "skin_weights",
+        "pose_limit_min",
+        "pose_limit_max",
+    ]
     return data_hash(*[np.asarray(model.arrays[k]) for k in keys if k in model.arrays])
 
 
 def holdout_poses(problem: CorrectiveProblem, settings: TrainSettings) -> np.ndarray:
-    return PoseSampler(problem, settings).sample(np.random.default_rng(settings.seed + HOLDOUT_SEED_OFFSET),
-                                                 settings.num_holdout)
+    return PoseSampler(problem, settings).sample(
+        np.random.default_rng(settings.seed + HOLDOUT_SEED_OFFSET), settings.num_holdout
+    )
 
 
-def train_correctives(model: Model, settings: TrainSettings | None = None,
-                      reference: ReferenceSettings | None = None, log=print) -> TrainResult:
+def train_correctives(
+    model: Model, settings: TrainSettings | None = None, reference: ReferenceSettings | None = None, log=print
+) -> TrainResult:
     settings = settings or TrainSettings()
     reference = reference or ReferenceSettings()
     t0 = time.time()
     base = Model.from_arrays(strip_correctives(model.arrays), model.metadata)
     deformer = ReferenceDeformer(base, reference)
     problem = build_problem(base, deformer, settings)
-    log(f"[correctives] {len(problem.joints)} corrective joints, {problem.feature_joints.size} feature joints, "
+    log(
+        f"[correctives] {len(problem.joints)} corrective joints, {problem.feature_joints.size} feature joints, "
         f"support {sum(r.vertices.size for r in problem.regions)} (union "
-        f"{np.unique(np.concatenate([r.vertices for r in problem.regions])).size}) vertices, {time.time() - t0:.1f}s")
+        f"{np.unique(np.concatenate([r.vertices for r in problem.regions])).size}) vertices, {time.time() - t0:.1f}s"
+    )
     sampler = PoseSampler(problem, settings)
     train_poses = sampler.sample(np.random.default_rng(settings.seed), settings.num_train)
     hold = holdout_poses(problem, settings)
     trainer = Trainer(problem, settings)
     t1 = time.time()
-    targets = generate_dataset(deformer, train_poses, trainer.support,
-                               progress=lambda i, n: log(f"[correctives] reference poses {i}/{n}"))
-    log(f"[correctives] training targets {targets.shape} in {time.time() - t1:.1f}s "
-        f"(max |δ| {np.abs(targets).max() / CM * 1000:.1f} mm)")
+    targets = generate_dataset(
+        deformer, train_poses, trainer.support, progress=lambda i, n: log(f"[correctives] reference poses {i}/{n}")
+    )
+    log(
+        f"[correctives] training targets {targets.shape} in {time.time() - t1:.1f}s "
+        f"(max |δ| {np.abs(targets).max() / CM * 1000:.1f} mm)"
+    )
     params, tinfo = trainer.train(train_poses, targets, log=lambda s: log("[correctives] " + s))
-    folded, fstats = FoldedNetwork.fold(problem, trainer, params, np.concatenate([train_poses, hold]),
-                                        settings.prune_offset)
+    folded, fstats = FoldedNetwork.fold(
+        problem, trainer, params, np.concatenate([train_poses, hold]), settings.prune_offset
+    )
     stored = folded.quantised(settings.weights_dtype)
     # quantisation error on the held-out poses
     qerr = 0.0
@@ -95,9 +128,11 @@ def train_correctives(model: Model, settings: TrainSettings | None = None,
         "holdout_seed": settings.seed + HOLDOUT_SEED_OFFSET,
         "excluded_joints": [base.joint_names[j] for j in problem.excluded],
     }
-    log(f"[correctives] folded: {info['num_groups']} groups, {info['num_hidden']} hidden units, "
+    log(
+        f"[correctives] folded: {info['num_groups']} groups, {info['num_hidden']} hidden units, "
         f"{info['num_group_vertices']} group vertices; {settings.weights_dtype} quantisation max error "
-        f"{qerr * 1000:.4f} mm; total {info['total_seconds']:.0f}s")
+        f"{qerr * 1000:.4f} mm; total {info['total_seconds']:.0f}s"
+    )
     return TrainResult(problem, deformer, trainer, folded, stored, train_poses, hold, info)
 
 

@@ -33,7 +33,7 @@ from atlas_addon.core.skinning import skin_matrices
 
 from .mesh import Adjacency, ClosedPatch, adjacency, boundary_loops, smooth, tangent_frames, vertex_normals
 
-__all__ = ["ReferenceSettings", "ReferenceDeformer", "matrices_to_quats", "quat_mul", "dqs"]
+__all__ = ["ReferenceDeformer", "ReferenceSettings", "dqs", "matrices_to_quats", "quat_mul"]
 
 
 def matrices_to_quats(r: np.ndarray) -> np.ndarray:
@@ -51,20 +51,48 @@ def matrices_to_quats(r: np.ndarray) -> np.ndarray:
         rr = r[m]
         if c == 3:
             s = np.sqrt(np.maximum(1.0 + tr[m], 1e-30)) * 2
-            q[m] = np.stack([(rr[:, 2, 1] - rr[:, 1, 2]) / s, (rr[:, 0, 2] - rr[:, 2, 0]) / s,
-                             (rr[:, 1, 0] - rr[:, 0, 1]) / s, 0.25 * s], axis=1)
+            q[m] = np.stack(
+                [
+                    (rr[:, 2, 1] - rr[:, 1, 2]) / s,
+                    (rr[:, 0, 2] - rr[:, 2, 0]) / s,
+                    (rr[:, 1, 0] - rr[:, 0, 1]) / s,
+                    0.25 * s,
+                ],
+                axis=1,
+            )
         elif c == 0:
             s = np.sqrt(np.maximum(1.0 + rr[:, 0, 0] - rr[:, 1, 1] - rr[:, 2, 2], 1e-30)) * 2
-            q[m] = np.stack([0.25 * s, (rr[:, 0, 1] + rr[:, 1, 0]) / s, (rr[:, 0, 2] + rr[:, 2, 0]) / s,
-                             (rr[:, 2, 1] - rr[:, 1, 2]) / s], axis=1)
+            q[m] = np.stack(
+                [
+                    0.25 * s,
+                    (rr[:, 0, 1] + rr[:, 1, 0]) / s,
+                    (rr[:, 0, 2] + rr[:, 2, 0]) / s,
+                    (rr[:, 2, 1] - rr[:, 1, 2]) / s,
+                ],
+                axis=1,
+            )
         elif c == 1:
             s = np.sqrt(np.maximum(1.0 + rr[:, 1, 1] - rr[:, 0, 0] - rr[:, 2, 2], 1e-30)) * 2
-            q[m] = np.stack([(rr[:, 0, 1] + rr[:, 1, 0]) / s, 0.25 * s, (rr[:, 1, 2] + rr[:, 2, 1]) / s,
-                             (rr[:, 0, 2] - rr[:, 2, 0]) / s], axis=1)
+            q[m] = np.stack(
+                [
+                    (rr[:, 0, 1] + rr[:, 1, 0]) / s,
+                    0.25 * s,
+                    (rr[:, 1, 2] + rr[:, 2, 1]) / s,
+                    (rr[:, 0, 2] - rr[:, 2, 0]) / s,
+                ],
+                axis=1,
+            )
         else:
             s = np.sqrt(np.maximum(1.0 + rr[:, 2, 2] - rr[:, 0, 0] - rr[:, 1, 1], 1e-30)) * 2
-            q[m] = np.stack([(rr[:, 0, 2] + rr[:, 2, 0]) / s, (rr[:, 1, 2] + rr[:, 2, 1]) / s, 0.25 * s,
-                             (rr[:, 1, 0] - rr[:, 0, 1]) / s], axis=1)
+            q[m] = np.stack(
+                [
+                    (rr[:, 0, 2] + rr[:, 2, 0]) / s,
+                    (rr[:, 1, 2] + rr[:, 2, 1]) / s,
+                    0.25 * s,
+                    (rr[:, 1, 0] - rr[:, 0, 1]) / s,
+                ],
+                axis=1,
+            )
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
@@ -72,10 +100,15 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of xyzw quaternions (broadcasting)."""
     ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
 
 
 def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -133,7 +166,7 @@ class VolumeRegion:
     joint: int
     vertices: np.ndarray  # = patch.vertices
     psi: np.ndarray
-    patch: "ClosedPatch"
+    patch: ClosedPatch
     rest_volume: float
     max_offset: float
 
@@ -150,11 +183,20 @@ class ReferenceSettings:
     volume_limbs_only: bool = True  # restore volume at lateral (limb) joints only
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("method", "smooth_iterations", "smooth_step", "restore_volume",
-                                              "max_inflation", "volume_limbs_only")}
+        return {
+            k: getattr(self, k)
+            for k in (
+                "method",
+                "smooth_iterations",
+                "smooth_step",
+                "restore_volume",
+                "max_inflation",
+                "volume_limbs_only",
+            )
+        }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ReferenceSettings":
+    def from_dict(cls, d: dict) -> ReferenceSettings:
         return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
 
 
@@ -224,7 +266,7 @@ class ReferenceDeformer:
         return x
 
     # ------------------------------------------------------------------ volume restoration
-    def _volume_regions(self) -> list["VolumeRegion"]:
+    def _volume_regions(self) -> list[VolumeRegion]:
         from .regions import default_excluded_joints, dense_skin, joint_region, side_of_joints, subtree
 
         m = self.model
@@ -268,7 +310,7 @@ class ReferenceDeformer:
             base = x[vr.vertices]
 
             def vol(alpha: float) -> float:
-                return vr.patch.volume_local(base + alpha * disp)
+                return vr.patch.volume_local(base + alpha * disp)  # noqa: B023 - used within the iteration
 
             a0, f0 = 0.0, vol(0.0) - vr.rest_volume
             area = _vertex_areas_local(base, vr.patch.faces)

@@ -27,8 +27,17 @@ from atlas_addon.core.model import Model
 
 from .mesh import Adjacency, geodesic_distance
 
-__all__ = ["JointRegion", "children_of", "subtree", "subtree_weights", "neighbourhood", "joint_region",
-           "default_excluded_joints", "side_of_joints", "dense_skin"]
+__all__ = [
+    "JointRegion",
+    "children_of",
+    "default_excluded_joints",
+    "dense_skin",
+    "joint_region",
+    "neighbourhood",
+    "side_of_joints",
+    "subtree",
+    "subtree_weights",
+]
 
 
 def children_of(parents: np.ndarray) -> list[list[int]]:
@@ -51,8 +60,11 @@ def subtree(parents: np.ndarray, j: int) -> np.ndarray:
 
 def dense_skin(model: Model) -> np.ndarray:
     w = np.zeros((model.num_vertices, model.num_joints))
-    np.add.at(w, (np.repeat(np.arange(model.num_vertices), model.skin_indices.shape[1]),
-                  model.skin_indices.reshape(-1)), model.skin_weights.reshape(-1).astype(np.float64))
+    np.add.at(
+        w,
+        (np.repeat(np.arange(model.num_vertices), model.skin_indices.shape[1]), model.skin_indices.reshape(-1)),
+        model.skin_weights.reshape(-1).astype(np.float64),
+    )
     return w
 
 
@@ -77,9 +89,9 @@ def side_of_joints(model: Model) -> np.ndarray:
     out = np.zeros(model.num_joints, dtype=np.int64)
     for j, n in enumerate(model.joint_names):
         low = n.lower()
-        if low.endswith("_l") or "_l_" in low or low.endswith(".l") or low.startswith("left"):
+        if low.endswith(("_l", ".l")) or "_l_" in low or low.startswith("left"):
             out[j] = 1
-        elif low.endswith("_r") or "_r_" in low or low.endswith(".r") or low.startswith("right"):
+        elif low.endswith(("_r", ".r")) or "_r_" in low or low.startswith("right"):
             out[j] = -1
     return out
 
@@ -112,9 +124,18 @@ class JointRegion:
     mask_init: np.ndarray  # A_init on ``vertices``
 
 
-def joint_region(model: Model, adj: Adjacency, rest: np.ndarray, dense: np.ndarray, j: int, inputs: list[int],
-                 seam_threshold: float = 0.02, ring_band: float = 0.2, midplane_margin: float = 0.02,
-                 border_taper: float = 0.03) -> JointRegion:
+def joint_region(
+    model: Model,
+    adj: Adjacency,
+    rest: np.ndarray,
+    dense: np.ndarray,
+    j: int,
+    inputs: list[int],
+    seam_threshold: float = 0.02,
+    ring_band: float = 0.2,
+    midplane_margin: float = 0.02,
+    border_taper: float = 0.03,
+) -> JointRegion:
     """Segment, seam ring, geodesic distance and initial mask of joint j.
 
     ``seg(j)`` = vertices dominated by j, its parent or its same-side children (a centre joint
@@ -144,7 +165,7 @@ def joint_region(model: Model, adj: Adjacency, rest: np.ndarray, dense: np.ndarr
     cand = np.nonzero(seg & (dev < ring_band))[0]
     if cand.size < 8:
         idx = np.nonzero(seg)[0]
-        cand = idx[np.argsort(dev[idx], kind="stable")[:max(8, min(32, idx.size))]]
+        cand = idx[np.argsort(dev[idx], kind="stable")[: max(8, min(32, idx.size))]]
     geo = geodesic_distance(rest, adj, cand, allowed=seg)
     finite = np.isfinite(geo)
     dmax = geo[finite].max() if finite.any() else 1.0

@@ -29,8 +29,7 @@ def posed_with(deformer: ReferenceDeformer, model: Model, pose: np.ndarray) -> n
     return deformer.lbs(pose, rest=deformer.rest + model.correctives.evaluate(pose))
 
 
-def compute_metrics(model: Model, holdout: np.ndarray | None = None, max_holdout: int | None = None,
-                    log=None) -> dict:
+def compute_metrics(model: Model, holdout: np.ndarray | None = None, max_holdout: int | None = None, log=None) -> dict:
     t0 = time.time()
     ref_s, tr_s = settings_from_metadata(model)
     base = Model.from_arrays(strip_correctives(model.arrays), model.metadata)
@@ -63,10 +62,19 @@ def compute_metrics(model: Model, holdout: np.ndarray | None = None, max_holdout
     cache = RegionCache(base, deformer)
     scen = []
     for sc in scenarios(base, deformer):
-        surfaces = {"lbs": deformer.lbs(sc.pose), "reference": deformer.reference(sc.pose),
-                    "corrected": posed_with(deformer, model, sc.pose)}
-        scen.append({"name": sc.name, "kind": sc.kind, "joint": base.joint_names[sc.joint],
-                     "values": evaluate_scenario(cache, sc, surfaces)})
+        surfaces = {
+            "lbs": deformer.lbs(sc.pose),
+            "reference": deformer.reference(sc.pose),
+            "corrected": posed_with(deformer, model, sc.pose),
+        }
+        scen.append(
+            {
+                "name": sc.name,
+                "kind": sc.kind,
+                "joint": base.joint_names[sc.joint],
+                "values": evaluate_scenario(cache, sc, surfaces),
+            }
+        )
     # locality and sparsity
     loc = [locality(base, model.correctives.evaluate, n) for n in ("elbow_l", "knee_l", "wrist_l", "shoulder_l")]
     loc = [x for x in loc if x]
@@ -85,19 +93,29 @@ def compute_metrics(model: Model, holdout: np.ndarray | None = None, max_holdout
             mag = np.linalg.norm(net.evaluate(pose), axis=1)
             tot += mag.sum()
             out += mag[~inside].sum()
-        groups.append({"joint": base.joint_names[j], "hidden": int(g.w1.shape[0]), "vertices": int(g.vertices.size),
-                       "inputs": [base.joint_names[int(net.feature_joints[i])] for i in g.inputs],
-                       "outside_fraction": out / tot if tot > 0 else 0.0})
+        groups.append(
+            {
+                "joint": base.joint_names[j],
+                "hidden": int(g.w1.shape[0]),
+                "vertices": int(g.vertices.size),
+                "inputs": [base.joint_names[int(net.feature_joints[i])] for i in g.inputs],
+                "outside_fraction": out / tot if tot > 0 else 0.0,
+            }
+        )
     info = model.metadata.get("correctives", {})
     return {
-        "holdout_poses": int(len(holdout)),
+        "holdout_poses": len(holdout),
         "regions": regions,
         "scenarios": scen,
         "locality": loc,
         "groups": groups,
-        "totals": {"groups": net.num_groups, "hidden": net.num_hidden,
-                   "group_vertices": int(sum(g.vertices.size for g in net.groups)),
-                   "distinct_vertices": int(net.active_vertices.size), "num_vertices": base.num_vertices},
+        "totals": {
+            "groups": net.num_groups,
+            "hidden": net.num_hidden,
+            "group_vertices": int(sum(g.vertices.size for g in net.groups)),
+            "distinct_vertices": int(net.active_vertices.size),
+            "num_vertices": base.num_vertices,
+        },
         "quantisation_max_error_m": info.get("quantisation_max_error_m"),
         "seconds": round(time.time() - t0, 1),
     }
@@ -108,13 +126,17 @@ def format_metrics(m: dict) -> str:
     lines.append(f"Held-out poses: {m['holdout_poses']}")
     lines.append("")
     lines.append("Vertex error to the reference (mm): mean over all vertices / mean over affected vertices / max")
-    lines.append(f"{'region':<8} {'LBS mean':>9} {'+corr':>8} {'LBS aff':>8} {'+corr':>8} {'LBS max':>8} {'+corr':>8} "
-                 f"{'mean red.':>9} {'max red.':>9}")
+    lines.append(
+        f"{'region':<8} {'LBS mean':>9} {'+corr':>8} {'LBS aff':>8} {'+corr':>8} {'LBS max':>8} {'+corr':>8} "
+        f"{'mean red.':>9} {'max red.':>9}"
+    )
     for part, row in m["regions"].items():
         lb, co = row["lbs"], row["corrected"]
-        lines.append(f"{part:<8} {lb['mean_mm']:9.3f} {co['mean_mm']:8.3f} {lb['mean_affected_mm']:8.3f} "
-                     f"{co['mean_affected_mm']:8.3f} {lb['max_mm']:8.2f} {co['max_mm']:8.2f} "
-                     f"{row['reduction_pct']:8.1f}% {row['max_reduction_pct']:8.1f}%")
+        lines.append(
+            f"{part:<8} {lb['mean_mm']:9.3f} {co['mean_mm']:8.3f} {lb['mean_affected_mm']:8.3f} "
+            f"{co['mean_affected_mm']:8.3f} {lb['max_mm']:8.2f} {co['max_mm']:8.2f} "
+            f"{row['reduction_pct']:8.1f}% {row['max_reduction_pct']:8.1f}%"
+        )
     lines.append("")
     lines.append("Scenarios (LBS / reference / LBS+correctives)")
     for sc in m["scenarios"]:
@@ -123,27 +145,36 @@ def format_metrics(m: dict) -> str:
             s = " / ".join(f"{v[k]['volume_change_pct']:+.1f}%" for k in ("lbs", "reference", "corrected"))
             lines.append(f"  {sc['name']:<24} region volume change {s}  (r = {v['lbs']['radius_m'] * 100:.1f} cm)")
         elif sc["kind"] == "twist":
-            s = " / ".join(f"{v[k]['radius_ratio_mean']:.3f} (min {v[k]['radius_ratio_min']:.3f})"
-                           for k in ("lbs", "reference", "corrected"))
+            s = " / ".join(
+                f"{v[k]['radius_ratio_mean']:.3f} (min {v[k]['radius_ratio_min']:.3f})"
+                for k in ("lbs", "reference", "corrected")
+            )
             lines.append(f"  {sc['name']:<24} seam radius ratio {s}")
         else:
-            s = " / ".join(f"{v[k]['penetrating_vertices']} ({v[k]['penetration_depth_sum_mm']:.0f} mm)"
-                           for k in ("lbs", "reference", "corrected"))
-            lines.append(f"  {sc['name']:<24} penetrating vertices (summed depth) {s} "
-                         f"of {v['lbs']['query_vertices']}")
+            s = " / ".join(
+                f"{v[k]['penetrating_vertices']} ({v[k]['penetration_depth_sum_mm']:.0f} mm)"
+                for k in ("lbs", "reference", "corrected")
+            )
+            lines.append(f"  {sc['name']:<24} penetrating vertices (summed depth) {s} of {v['lbs']['query_vertices']}")
     lines.append("")
     lines.append("Locality (max corrective displacement when only this joint bends, every axis ±45/90/135° in limits)")
     for loc in m["locality"]:
-        lines.append(f"  {loc['joint']:<12} opposite side {loc['max_opposite_side_mm']:.4f} mm "
-                     f"({loc['opposite_vertices']} verts), head {loc['max_head_mm']:.4f} mm ({loc['head_vertices']} verts)")
+        lines.append(
+            f"  {loc['joint']:<12} opposite side {loc['max_opposite_side_mm']:.4f} mm "
+            f"({loc['opposite_vertices']} verts), head {loc['max_head_mm']:.4f} mm ({loc['head_vertices']} verts)"
+        )
     lines.append("")
     t = m["totals"]
-    lines.append(f"Network: {t['groups']} groups, {t['hidden']} active hidden units, {t['group_vertices']} group "
-                 f"vertices ({t['distinct_vertices']} distinct of {t['num_vertices']})")
+    lines.append(
+        f"Network: {t['groups']} groups, {t['hidden']} active hidden units, {t['group_vertices']} group "
+        f"vertices ({t['distinct_vertices']} distinct of {t['num_vertices']})"
+    )
     if m.get("quantisation_max_error_m") is not None:
         lines.append(f"Stored-weight quantisation: max error {m['quantisation_max_error_m'] * 1000:.4f} mm vs float64")
     lines.append(f"{'group':<20} {'hidden':>6} {'verts':>6} {'outside':>8}  inputs")
     for g in m["groups"]:
-        lines.append(f"{g['joint']:<20} {g['hidden']:6d} {g['vertices']:6d} {100 * g['outside_fraction']:7.2f}%  "
-                     f"{', '.join(g['inputs'])}")
+        lines.append(
+            f"{g['joint']:<20} {g['hidden']:6d} {g['vertices']:6d} {100 * g['outside_fraction']:7.2f}%  "
+            f"{', '.join(g['inputs'])}"
+        )
     return "\n".join(lines)

@@ -31,10 +31,18 @@ from atlas_addon.core.model import Model
 from atlas_addon.core.rotation import rot6d_feature
 
 from .reference import ReferenceDeformer
-from .regions import JointRegion, children_of, default_excluded_joints, dense_skin, joint_region, neighbourhood
+from .regions import JointRegion, default_excluded_joints, dense_skin, joint_region, neighbourhood
 
-__all__ = ["TrainSettings", "PoseSampler", "CorrectiveProblem", "Trainer", "FoldedNetwork", "build_problem",
-           "generate_dataset", "loss_and_grads"]
+__all__ = [
+    "CorrectiveProblem",
+    "FoldedNetwork",
+    "PoseSampler",
+    "TrainSettings",
+    "Trainer",
+    "build_problem",
+    "generate_dataset",
+    "loss_and_grads",
+]
 
 CM = 100.0  # training works in centimetres
 
@@ -81,8 +89,13 @@ class CorrectiveProblem:
         return np.searchsorted(self.feature_joints, np.asarray(self.regions[g].inputs))
 
 
-def build_problem(model: Model, deformer: ReferenceDeformer, settings: TrainSettings,
-                  excluded: list[int] | None = None, min_support: int = 4) -> CorrectiveProblem:
+def build_problem(
+    model: Model,
+    deformer: ReferenceDeformer,
+    settings: TrainSettings,
+    excluded: list[int] | None = None,
+    min_support: int = 4,
+) -> CorrectiveProblem:
     excl = set(default_excluded_joints(model) if excluded is None else excluded)
     dense = dense_skin(model)
     names = model.joint_names
@@ -154,8 +167,7 @@ class PoseSampler:
         return poses
 
 
-def generate_dataset(deformer: ReferenceDeformer, poses: np.ndarray, support: np.ndarray,
-                     progress=None) -> np.ndarray:
+def generate_dataset(deformer: ReferenceDeformer, poses: np.ndarray, support: np.ndarray, progress=None) -> np.ndarray:
     """Rest-space targets (N, |support|, 3) float32 in cm."""
     out = np.empty((poses.shape[0], support.size, 3), dtype=np.float32)
     for i, pose in enumerate(poses):
@@ -176,21 +188,30 @@ class GroupParams:
     vertices: np.ndarray  # (n,) mesh vertex indices
 
 
-def init_params(problem: CorrectiveProblem, settings: TrainSettings, rng: np.random.Generator,
-                support: np.ndarray) -> list[GroupParams]:
+def init_params(
+    problem: CorrectiveProblem, settings: TrainSettings, rng: np.random.Generator, support: np.ndarray
+) -> list[GroupParams]:
     out = []
     c = settings.hidden
     for reg in problem.regions:
         k = 6 * len(reg.inputs)
         W = rng.normal(0.0, settings.init_scale / np.sqrt(k), (c, k))
         P = np.zeros((reg.vertices.size, 3, c))
-        out.append(GroupParams(W, P, reg.mask_init.astype(np.float64).copy(),
-                               np.searchsorted(support, reg.vertices), reg.vertices.copy()))
+        out.append(
+            GroupParams(
+                W,
+                P,
+                reg.mask_init.astype(np.float64).copy(),
+                np.searchsorted(support, reg.vertices),
+                reg.vertices.copy(),
+            )
+        )
     return out
 
 
-def loss_and_grads(params: list[GroupParams], xs: list[np.ndarray], target: np.ndarray,
-                   l1: float, l2: float, need_grads: bool = True):
+def loss_and_grads(
+    params: list[GroupParams], xs: list[np.ndarray], target: np.ndarray, l1: float, l2: float, need_grads: bool = True
+):
     """Loss and analytic gradients for one minibatch.
 
     ``xs[g]`` (B, 6k) group inputs; ``target`` (U, 3, B) rest-space targets (cm) of the support
@@ -242,8 +263,8 @@ class Adam:
 
     def step(self, params: list[GroupParams], grads: list[tuple[np.ndarray, ...]], lr: float) -> None:
         self.t += 1
-        c1 = 1.0 - self.b1 ** self.t
-        c2 = 1.0 - self.b2 ** self.t
+        c1 = 1.0 - self.b1**self.t
+        c2 = 1.0 - self.b2**self.t
         for prm, gr, st in zip(params, grads, self.state):
             for a, g, (m, v) in zip((prm.W, prm.P, prm.A), gr, st):
                 m *= self.b1
@@ -287,8 +308,9 @@ class Trainer:
     def batch_targets(targets: np.ndarray, idx: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(targets[idx].transpose(1, 2, 0), dtype=np.float64)
 
-    def train(self, poses: np.ndarray, targets: np.ndarray, log=None, compact_every: int = 50
-              ) -> tuple[list[GroupParams], dict]:
+    def train(
+        self, poses: np.ndarray, targets: np.ndarray, log=None, compact_every: int = 50
+    ) -> tuple[list[GroupParams], dict]:
         s = self.s
         rng = np.random.default_rng(s.seed + 1)
         params = init_params(self.problem, s, rng, self.support)
@@ -308,11 +330,14 @@ class Trainer:
                 opt.compact(params)
             if step % 100 == 0 or step == s.steps - 1:
                 active = sum(int((p.A > 0).sum()) for p in params)
-                history.append({"step": step, "loss": round(loss, 6), "data": round(data, 6), "lr": lr,
-                                "active_vertices": active})
+                history.append(
+                    {"step": step, "loss": round(loss, 6), "data": round(data, 6), "lr": lr, "active_vertices": active}
+                )
                 if log:
-                    log(f"step {step:5d} loss {loss:.5f} data {data:.5f} (rms {np.sqrt(data / 3) * 10:.3f} mm) "
-                        f"active verts {active} lr {lr:.2e} {time.time() - t0:.0f}s")
+                    log(
+                        f"step {step:5d} loss {loss:.5f} data {data:.5f} (rms {np.sqrt(data / 3) * 10:.3f} mm) "
+                        f"active verts {active} lr {lr:.2e} {time.time() - t0:.0f}s"
+                    )
         opt.compact(params)
         return params, {"history": history, "seconds": round(time.time() - t0, 1)}
 
@@ -336,8 +361,14 @@ class FoldedNetwork:
         self.groups = groups
 
     @classmethod
-    def fold(cls, problem: CorrectiveProblem, trainer: Trainer, params: list[GroupParams],
-             activation_poses: np.ndarray, prune_offset: float) -> tuple["FoldedNetwork", dict]:
+    def fold(
+        cls,
+        problem: CorrectiveProblem,
+        trainer: Trainer,
+        params: list[GroupParams],
+        activation_poses: np.ndarray,
+        prune_offset: float,
+    ) -> tuple[FoldedNetwork, dict]:
         """Fold ReLU(A) into P, drop dead vertices and never-active hidden units."""
         xs = trainer.group_inputs(trainer.features(activation_poses))
         groups = []
@@ -358,8 +389,15 @@ class FoldedNetwork:
                 stats["dropped_groups"] += 1
                 continue
             order = np.argsort(prm.vertices[keep_v])
-            groups.append(FoldedGroup(reg.joint, np.asarray(reg.inputs), prm.W[keep_u].copy(),
-                                      prm.vertices[keep_v][order], q[keep_u][:, keep_v][:, order].copy()))
+            groups.append(
+                FoldedGroup(
+                    reg.joint,
+                    np.asarray(reg.inputs),
+                    prm.W[keep_u].copy(),
+                    prm.vertices[keep_v][order],
+                    q[keep_u][:, keep_v][:, order].copy(),
+                )
+            )
         return cls(problem.model.num_vertices, problem.feature_joints, groups), stats
 
     def evaluate(self, pose: np.ndarray) -> np.ndarray:
@@ -403,10 +441,18 @@ class FoldedNetwork:
             "corrective_group_joints": np.array(gj, dtype=np.int32),
         }
 
-    def quantised(self, weights_dtype: str = "float16") -> "FoldedNetwork":
+    def quantised(self, weights_dtype: str = "float16") -> FoldedNetwork:
         """The same network with layer 1 rounded to float32 and layer 2 to ``weights_dtype``."""
-        gs = [FoldedGroup(g.joint, g.inputs, g.W.astype(np.float32).astype(np.float64), g.vertices,
-                          g.Q.astype(weights_dtype).astype(np.float64)) for g in self.groups]
+        gs = [
+            FoldedGroup(
+                g.joint,
+                g.inputs,
+                g.W.astype(np.float32).astype(np.float64),
+                g.vertices,
+                g.Q.astype(weights_dtype).astype(np.float64),
+            )
+            for g in self.groups
+        ]
         return FoldedNetwork(self.num_vertices, self.feature_joints, gs)
 
     def network(self, weights_dtype: str = "float16") -> CorrectiveNetwork:

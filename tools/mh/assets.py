@@ -137,8 +137,23 @@ def load_assets(wheel: Wheel) -> Assets:
         Wm[rows] = 0.0
         Wm[rows, sk.JOINT_INDEX[joint]] = 1.0
     skin = symmetric_top_k(Wm, mh_to_blender(obj.vertices[model_src]), vertex_mirror, sk.joint_mirror(), 8)
-    return Assets(obj, model_src, part_of_vertex, polygon_sizes, polygon_vertices, polygon_uvs, faces, bank_src,
-                  vertex_mirror, bank_mirror, R, offset, rig, skin, list(cubes))
+    return Assets(
+        obj,
+        model_src,
+        part_of_vertex,
+        polygon_sizes,
+        polygon_vertices,
+        polygon_uvs,
+        faces,
+        bank_src,
+        vertex_mirror,
+        bank_mirror,
+        R,
+        offset,
+        rig,
+        skin,
+        list(cubes),
+    )
 
 
 def symmetric_top_k(W: np.ndarray, pos: np.ndarray, vmirror: np.ndarray, jmirror: np.ndarray, k: int) -> np.ndarray:
@@ -184,7 +199,7 @@ def symmetric_top_k(W: np.ndarray, pos: np.ndarray, vmirror: np.ndarray, jmirror
 
 def to_influences(dense: np.ndarray, k: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Dense (V, J) -> (indices (V, k) int32, weights (V, k) float32), rows sum to 1 in float32."""
-    V, J = dense.shape
+    _V, _J = dense.shape
     order = np.argsort(-dense, axis=1, kind="stable")[:, :k]
     w = np.take_along_axis(dense, order, axis=1)
     idx = np.where(w > 0, order, 0).astype(np.int32)

@@ -62,8 +62,9 @@ class Reconstruction:
     beta: np.ndarray
 
 
-def reconstruct(model: Model, X: np.ndarray, P: np.ndarray, ks: list[int], ridge: float = 1e-6,
-                engine_bodies: int = 3) -> Reconstruction:
+def reconstruct(
+    model: Model, X: np.ndarray, P: np.ndarray, ks: list[int], ridge: float = 1e-6, engine_bodies: int = 3
+) -> Reconstruction:
     """Held-out reconstruction: fit the skeleton to the true joints, then the shape to the surface."""
     skel = model_rest_skeleton(model)
     W = model._dense_skin.astype(np.float64)
@@ -89,7 +90,7 @@ def reconstruct(model: Model, X: np.ndarray, P: np.ndarray, ks: list[int], ridge
                     Bw = B * np.repeat(w, 3)[None]
                     c = np.linalg.solve(Bw @ B.T, Bw @ R[n].reshape(-1))
                     res = R[n] - (c @ B).reshape(-1, 3)
-                rms[i, n] = np.sqrt((w * (res ** 2).sum(axis=1)).mean())
+                rms[i, n] = np.sqrt((w * (res**2).sum(axis=1)).mean())
         out[tag] = rms
     pts76 = skel.points(ell)
     pts16 = skel.points(ell16)
@@ -97,18 +98,27 @@ def reconstruct(model: Model, X: np.ndarray, P: np.ndarray, ks: list[int], ridge
     worst = 0.0
     K = min(model.num_shape, max(ks))
     for n in range(min(engine_bodies, X.shape[0])):
-        a, b = FT.lbs_rest_coefficients(skel, ell[n:n + 1], W, J)
+        a, b = FT.lbs_rest_coefficients(skel, ell[n : n + 1], W, J)
         R = (X[n] - b[0]) / a[0][:, None] - model.template
         B = basis[:K].reshape(K, -1)
         Bw = B * np.repeat(a[0] ** 2, 3)[None]
         c = np.linalg.solve(Bw @ B.T, Bw @ R.reshape(-1))
         o = model.forward(Params(shape=c, skeletal_attributes=ell[n]), correctives=False)
         closed = a[0][:, None] * (model.template + (c @ B).reshape(-1, 3)) + b[0]
-        worst = max(worst, float(np.abs(o.vertices - closed).max()),
-                    float(np.abs(o.joint_positions - pts76[n, :J]).max()))
-    return Reconstruction(ks, out["fit76"], out["pca16"], np.linalg.norm(pts76 - P, axis=2),
-                          np.linalg.norm(pts16 - P, axis=2), np.linalg.norm(pts16 - pts76, axis=2),
-                          worst * 1e3, ell, beta)
+        worst = max(
+            worst, float(np.abs(o.vertices - closed).max()), float(np.abs(o.joint_positions - pts76[n, :J]).max())
+        )
+    return Reconstruction(
+        ks,
+        out["fit76"],
+        out["pca16"],
+        np.linalg.norm(pts76 - P, axis=2),
+        np.linalg.norm(pts16 - P, axis=2),
+        np.linalg.norm(pts16 - pts76, axis=2),
+        worst * 1e3,
+        ell,
+        beta,
+    )
 
 
 def body_height(vertices: np.ndarray, body_verts: int = 13380) -> float:
@@ -116,8 +126,9 @@ def body_height(vertices: np.ndarray, body_verts: int = 13380) -> float:
     return float(v[:, 2].max() - v[:, 2].min())
 
 
-def measurements(vertices: np.ndarray, joints: np.ndarray, sites: np.ndarray, joint_names: list[str],
-                 site_names: list[str]) -> dict[str, float]:
+def measurements(
+    vertices: np.ndarray, joints: np.ndarray, sites: np.ndarray, joint_names: list[str], site_names: list[str]
+) -> dict[str, float]:
     """Anthropometric measurements of one body in rest pose (joints/end sites as the model defines them)."""
     idx = {n: i for i, n in enumerate(joint_names)}
     sidx = {n: i for i, n in enumerate(site_names)}
@@ -142,8 +153,15 @@ def rest_measurements(model: Model, params_list: list[Params]) -> dict[str, np.n
     rows = []
     for p in params_list:
         o = model.forward(p, correctives=False)
-        rows.append(measurements(o.vertices, o.joint_positions, model.end_site_positions(o.skeleton),
-                                 model.joint_names, model.end_site_names))
+        rows.append(
+            measurements(
+                o.vertices,
+                o.joint_positions,
+                model.end_site_positions(o.skeleton),
+                model.joint_names,
+                model.end_site_names,
+            )
+        )
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
 
@@ -193,8 +211,23 @@ def symmetry_report(model: Model) -> dict[str, float]:
 
 def body_part_labels(model: Model) -> tuple[np.ndarray, list[str]]:
     """Per-vertex body-part label (for the correctives trainer): the part of the dominant joint."""
-    parts = ["head", "neck", "torso", "arm_l", "arm_r", "hand_l", "hand_r", "leg_l", "leg_r", "foot_l", "foot_r",
-             "eye_l", "eye_r", "tongue"]
+    parts = [
+        "head",
+        "neck",
+        "torso",
+        "arm_l",
+        "arm_r",
+        "hand_l",
+        "hand_r",
+        "leg_l",
+        "leg_r",
+        "foot_l",
+        "foot_r",
+        "eye_l",
+        "eye_r",
+        "tongue",
+    ]
+
     def part_of(name: str) -> str:
         side = name[-1] if name.endswith(("_l", "_r")) else ""
         base = name[:-2] if side else name
@@ -213,6 +246,7 @@ def body_part_labels(model: Model) -> tuple[np.ndarray, list[str]]:
         if base in ("talocrural", "subtalar", "ball"):
             return "foot_" + side
         return "hand_" + side
+
     joint_part = np.array([parts.index(part_of(n)) for n in model.joint_names])
     dom = model.skin_indices[np.arange(model.num_vertices), np.argmax(model.skin_weights, axis=1)]
     labels = joint_part[dom]

@@ -65,9 +65,16 @@ class RestSkeleton:
         N, K, _, A = H.shape
         return (self.anc @ H.reshape(N, K, 3 * A)).reshape(N, K * 3, A)
 
-    def fit(self, targets: np.ndarray, basis: np.ndarray | None = None, ridge: float = 1e-6,
-            point_weights: np.ndarray | None = None, iterations: int = 8, chunk: int = 256,
-            center: np.ndarray | None = None) -> np.ndarray:
+    def fit(
+        self,
+        targets: np.ndarray,
+        basis: np.ndarray | None = None,
+        ridge: float = 1e-6,
+        point_weights: np.ndarray | None = None,
+        iterations: int = 8,
+        chunk: int = 256,
+        center: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Gauss-Newton fit of attributes (or latents z with ell = z @ basis) to target points (N, K, 3).
 
         Minimises sum_k w_k |t_k - target_k|^2 + ridge |z - center|^2. Returns (N, A) or (N, n_basis).
@@ -83,7 +90,7 @@ class RestSkeleton:
         out = np.zeros((N, nz))
         c = np.zeros(nz) if center is None else np.asarray(center, dtype=np.float64)
         for c0 in range(0, N, chunk):
-            tgt = targets[c0:c0 + chunk].reshape(-1, K * 3)
+            tgt = targets[c0 : c0 + chunk].reshape(-1, K * 3)
             z = np.tile(c, (tgt.shape[0], 1))
             for _ in range(iterations):
                 ell = z if basis is None else z @ basis
@@ -99,12 +106,13 @@ class RestSkeleton:
                 z = z + step
                 if np.abs(step).max() < 1e-10:
                     break
-            out[c0:c0 + chunk] = z
+            out[c0 : c0 + chunk] = z
         return out
 
 
-def lbs_rest_coefficients(skel: RestSkeleton, ell: np.ndarray, dense_weights: np.ndarray,
-                          num_joints: int) -> tuple[np.ndarray, np.ndarray]:
+def lbs_rest_coefficients(
+    skel: RestSkeleton, ell: np.ndarray, dense_weights: np.ndarray, num_joints: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-vertex LBS at zero pose: x = a_i x0 + b_i with a (N, V), b (N, V, 3).
 
     Joint skinning transform A_j = [s_j I | t_j - s_j t0_j] (no rotation at zero pose).
@@ -131,7 +139,7 @@ def pca(data: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     evals, evecs = np.linalg.eigh(G)
     order = np.argsort(evals)[::-1][:k]
     evals = np.clip(evals[order], 0.0, None)
-    comps = (evecs[:, order].T @ Xc)
+    comps = evecs[:, order].T @ Xc
     norms = np.linalg.norm(comps, axis=1)
     comps = comps / np.where(norms > 0, norms, 1.0)[:, None]
     # sign convention: the largest-magnitude entry of every component is positive
@@ -141,8 +149,9 @@ def pca(data: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return mean, comps, std
 
 
-def surface_jacobian(skel: RestSkeleton, template: np.ndarray, dense_weights: np.ndarray,
-                     num_joints: int) -> np.ndarray:
+def surface_jacobian(
+    skel: RestSkeleton, template: np.ndarray, dense_weights: np.ndarray, num_joints: int
+) -> np.ndarray:
     """(3V, A) derivative of the rest-pose LBS surface with respect to the attributes at zero."""
     A = skel.S.shape[1]
     zero = np.zeros((1, A))
@@ -176,6 +185,6 @@ def metric_pca(data: np.ndarray, metric: np.ndarray, k: int) -> tuple[np.ndarray
     big = np.argmax(np.abs(U), axis=0)
     U = U * np.sign(U[big, np.arange(U.shape[1])])[None]
     lam_k, U_k = lam[:k], U[:, :k]
-    basis = (np.sqrt(lam_k)[:, None] * (Mih @ U_k).T)  # (k, A)
+    basis = np.sqrt(lam_k)[:, None] * (Mih @ U_k).T  # (k, A)
     projector = (Mh @ U_k) / np.sqrt(lam_k)[None]  # (A, k)
     return basis, projector, float(lam_k.sum() / lam.sum())

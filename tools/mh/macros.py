@@ -154,10 +154,19 @@ SOFT_MODIFIERS = tuple(list(LOCAL_MODIFIERS)[12:])
 # ratios vary like adult anthropometry (segment/height CV ~4-5 %): e.g. hand_scale at 1 makes the
 # hand 28 % longer, so it gets sigma 0.14; upperarm_length at 1 is +13 %, sigma 0.3.
 MODIFIER_SIGMA = {
-    "upperarm_length": 0.30, "lowerarm_length": 0.30, "upperleg_length": 0.35, "lowerleg_length": 0.35,
-    "neck_length": 0.35, "torso_length": 0.30, "shoulder_width": 0.35, "hand_scale": 0.14,
-    "finger_length": 0.14, "foot_scale": 0.14, "head_scale_vert": 0.25, "head_scale_horiz": 0.30,
-    **{k: 0.30 for k in SOFT_MODIFIERS},
+    "upperarm_length": 0.30,
+    "lowerarm_length": 0.30,
+    "upperleg_length": 0.35,
+    "lowerleg_length": 0.35,
+    "neck_length": 0.35,
+    "torso_length": 0.30,
+    "shoulder_width": 0.35,
+    "hand_scale": 0.14,
+    "finger_length": 0.14,
+    "foot_scale": 0.14,
+    "head_scale_vert": 0.25,
+    "head_scale_horiz": 0.30,
+    **dict.fromkeys(SOFT_MODIFIERS, 0.3),
 }
 
 
@@ -165,7 +174,7 @@ def local_target_weights(local: dict[str, float]) -> dict[str, float]:
     out: dict[str, float] = {}
     for name, v in local.items():
         neg, pos = LOCAL_MODIFIERS[name]
-        for t in (pos if v > 0 else neg):
+        for t in pos if v > 0 else neg:
             out[t] = out.get(t, 0.0) + abs(float(v))
     return out
 
@@ -236,16 +245,18 @@ def sample_macros(n: int, rng: np.random.Generator) -> list[Macro]:
     out = []
     for _ in range(n):
         local = {k: float(np.clip(rng.normal(0.0, MODIFIER_SIGMA[k]), -1, 1)) for k in LOCAL_MODIFIERS}
-        out.append(Macro(
-            gender=float(rng.beta(0.7, 0.7)),
-            age=float(rng.uniform(0.5, 0.875)),
-            muscle=float(rng.uniform(0.15, 0.9)),
-            weight=float(rng.uniform(0.1, 0.95)),
-            height=float(rng.uniform(0.3, 0.7)),
-            proportions=float(rng.uniform(0.3, 1.0)),
-            cupsize=float(rng.uniform(0.2, 0.9)),
-            firmness=float(rng.uniform(0.2, 0.9)),
-            race=tuple(rng.dirichlet((1.0, 1.0, 1.0)).tolist()),
-            local=local,
-        ))
+        out.append(
+            Macro(
+                gender=float(rng.beta(0.7, 0.7)),
+                age=float(rng.uniform(0.5, 0.875)),
+                muscle=float(rng.uniform(0.15, 0.9)),
+                weight=float(rng.uniform(0.1, 0.95)),
+                height=float(rng.uniform(0.3, 0.7)),
+                proportions=float(rng.uniform(0.3, 1.0)),
+                cupsize=float(rng.uniform(0.2, 0.9)),
+                firmness=float(rng.uniform(0.2, 0.9)),
+                race=tuple(rng.dirichlet((1.0, 1.0, 1.0)).tolist()),
+                local=local,
+            )
+        )
     return out

@@ -45,35 +45,111 @@ class EndSiteDef:
 def _side_joints(s: str) -> list[JointDef]:
     S = s.upper()
     out = [
-        JointDef(f"clavicle_{s}", "spine_04", ("cube", f"joint-{s}-clavicle"), f"scapula_{s}", "anterior",
-                 "protraction (lateral end forward)", (f"clavicle.{S}",)),
-        JointDef(f"scapula_{s}", f"clavicle_{s}", ("cube", f"joint-{s}-scapula"), f"shoulder_{s}", "anterior",
-                 "protraction", (f"shoulder01.{S}",)),
-        JointDef(f"shoulder_{s}", f"scapula_{s}", ("cube", f"joint-{s}-shoulder"), f"upperarm_twist_{s}", "anterior",
-                 "flexion (arm forward)", (f"upperarm01.{S}",)),
-        JointDef(f"upperarm_twist_{s}", f"shoulder_{s}", ("lerp", f"joint-{s}-shoulder", f"joint-{s}-elbow", 0.5),
-                 f"elbow_{s}", "anterior", "(twist joint: Y = humeral rotation)", (f"upperarm02.{S}",)),
-        JointDef(f"elbow_{s}", f"upperarm_twist_{s}", ("cube", f"joint-{s}-elbow"), f"forearm_twist_{s}",
-                 "toward_shoulder", "flexion", (f"lowerarm01.{S}",)),
-        JointDef(f"forearm_twist_{s}", f"elbow_{s}", ("lerp", f"joint-{s}-elbow", f"joint-{s}-hand", 0.5),
-                 f"wrist_{s}", "same_as_parent", "(twist joint: Y = pronation/supination)", (f"lowerarm02.{S}",)),
-        JointDef(f"wrist_{s}", f"forearm_twist_{s}", ("cube", f"joint-{s}-hand"), f"middle_01_{s}", "palmar",
-                 "palmar flexion", (f"wrist.{S}",)),
+        JointDef(
+            f"clavicle_{s}",
+            "spine_04",
+            ("cube", f"joint-{s}-clavicle"),
+            f"scapula_{s}",
+            "anterior",
+            "protraction (lateral end forward)",
+            (f"clavicle.{S}",),
+        ),
+        JointDef(
+            f"scapula_{s}",
+            f"clavicle_{s}",
+            ("cube", f"joint-{s}-scapula"),
+            f"shoulder_{s}",
+            "anterior",
+            "protraction",
+            (f"shoulder01.{S}",),
+        ),
+        JointDef(
+            f"shoulder_{s}",
+            f"scapula_{s}",
+            ("cube", f"joint-{s}-shoulder"),
+            f"upperarm_twist_{s}",
+            "anterior",
+            "flexion (arm forward)",
+            (f"upperarm01.{S}",),
+        ),
+        JointDef(
+            f"upperarm_twist_{s}",
+            f"shoulder_{s}",
+            ("lerp", f"joint-{s}-shoulder", f"joint-{s}-elbow", 0.5),
+            f"elbow_{s}",
+            "anterior",
+            "(twist joint: Y = humeral rotation)",
+            (f"upperarm02.{S}",),
+        ),
+        JointDef(
+            f"elbow_{s}",
+            f"upperarm_twist_{s}",
+            ("cube", f"joint-{s}-elbow"),
+            f"forearm_twist_{s}",
+            "toward_shoulder",
+            "flexion",
+            (f"lowerarm01.{S}",),
+        ),
+        JointDef(
+            f"forearm_twist_{s}",
+            f"elbow_{s}",
+            ("lerp", f"joint-{s}-elbow", f"joint-{s}-hand", 0.5),
+            f"wrist_{s}",
+            "same_as_parent",
+            "(twist joint: Y = pronation/supination)",
+            (f"lowerarm02.{S}",),
+        ),
+        JointDef(
+            f"wrist_{s}",
+            f"forearm_twist_{s}",
+            ("cube", f"joint-{s}-hand"),
+            f"middle_01_{s}",
+            "palmar",
+            "palmar flexion",
+            (f"wrist.{S}",),
+        ),
     ]
     for k in (1, 2, 3):
         parent = f"wrist_{s}" if k == 1 else f"thumb_0{k - 1}_{s}"
         target = f"thumb_0{k + 1}_{s}" if k < 3 else f"thumb_end_{s}"
-        out.append(JointDef(f"thumb_0{k}_{s}", parent, ("cube", f"joint-{s}-finger-1-{k}"), target, "mh_roll",
-                            "flexion (across the palm)", (f"finger1-{k}.{S}",)))
+        out.append(
+            JointDef(
+                f"thumb_0{k}_{s}",
+                parent,
+                ("cube", f"joint-{s}-finger-1-{k}"),
+                target,
+                "mh_roll",
+                "flexion (across the palm)",
+                (f"finger1-{k}.{S}",),
+            )
+        )
     for f in FINGERS:
         n = FINGER_MH[f]
-        out.append(JointDef(f"{f}_meta_{s}", f"wrist_{s}", ("cube", f"joint-{s}-{META_CUBE[f]}"), f"{f}_01_{s}",
-                            "mh_roll", "flexion (cupping)", (f"metacarpal{n - 1}.{S}",)))
+        out.append(
+            JointDef(
+                f"{f}_meta_{s}",
+                f"wrist_{s}",
+                ("cube", f"joint-{s}-{META_CUBE[f]}"),
+                f"{f}_01_{s}",
+                "mh_roll",
+                "flexion (cupping)",
+                (f"metacarpal{n - 1}.{S}",),
+            )
+        )
         for k in (1, 2, 3):
             parent = f"{f}_meta_{s}" if k == 1 else f"{f}_0{k - 1}_{s}"
             target = f"{f}_0{k + 1}_{s}" if k < 3 else f"{f}_end_{s}"
-            out.append(JointDef(f"{f}_0{k}_{s}", parent, ("cube", f"joint-{s}-finger-{n}-{k}"), target, "mh_roll",
-                                "flexion", (f"finger{n}-{k}.{S}",)))
+            out.append(
+                JointDef(
+                    f"{f}_0{k}_{s}",
+                    parent,
+                    ("cube", f"joint-{s}-finger-{n}-{k}"),
+                    target,
+                    "mh_roll",
+                    "flexion",
+                    (f"finger{n}-{k}.{S}",),
+                )
+            )
     return out
 
 
@@ -81,36 +157,106 @@ def _leg_joints(s: str) -> list[JointDef]:
     S = s.upper()
     toes = tuple(f"toe{t}-{k}.{S}" for t in range(1, 6) for k in range(1, 4) if not (t == 1 and k == 3))
     return [
-        JointDef(f"hip_{s}", "pelvis", ("cube", f"joint-{s}-upper-leg"), f"thigh_twist_{s}", "anterior",
-                 "flexion (thigh forward)", (f"upperleg01.{S}",)),
-        JointDef(f"thigh_twist_{s}", f"hip_{s}", ("lerp", f"joint-{s}-upper-leg", f"joint-{s}-knee", 0.5),
-                 f"knee_{s}", "anterior", "(twist joint: Y = femoral rotation)", (f"upperleg02.{S}",)),
-        JointDef(f"knee_{s}", f"thigh_twist_{s}", ("cube", f"joint-{s}-knee"), f"talocrural_{s}", "posterior",
-                 "flexion (shin backward)", (f"lowerleg01.{S}", f"lowerleg02.{S}")),
-        JointDef(f"talocrural_{s}", f"knee_{s}", ("cube", f"joint-{s}-ankle"), f"ball_{s}", "up",
-                 "dorsiflexion (toes up)", ()),
-        JointDef(f"subtalar_{s}", f"talocrural_{s}", ("subtalar", s), f"ball_{s}", "up",
-                 "(Y = inversion/eversion)", (f"foot.{S}",)),
-        JointDef(f"ball_{s}", f"subtalar_{s}", ("cube", f"joint-{s}-foot-1"), f"toe_end_{s}", "down",
-                 "toe flexion (toes curl down)", toes),
+        JointDef(
+            f"hip_{s}",
+            "pelvis",
+            ("cube", f"joint-{s}-upper-leg"),
+            f"thigh_twist_{s}",
+            "anterior",
+            "flexion (thigh forward)",
+            (f"upperleg01.{S}",),
+        ),
+        JointDef(
+            f"thigh_twist_{s}",
+            f"hip_{s}",
+            ("lerp", f"joint-{s}-upper-leg", f"joint-{s}-knee", 0.5),
+            f"knee_{s}",
+            "anterior",
+            "(twist joint: Y = femoral rotation)",
+            (f"upperleg02.{S}",),
+        ),
+        JointDef(
+            f"knee_{s}",
+            f"thigh_twist_{s}",
+            ("cube", f"joint-{s}-knee"),
+            f"talocrural_{s}",
+            "posterior",
+            "flexion (shin backward)",
+            (f"lowerleg01.{S}", f"lowerleg02.{S}"),
+        ),
+        JointDef(
+            f"talocrural_{s}",
+            f"knee_{s}",
+            ("cube", f"joint-{s}-ankle"),
+            f"ball_{s}",
+            "up",
+            "dorsiflexion (toes up)",
+            (),
+        ),
+        JointDef(
+            f"subtalar_{s}",
+            f"talocrural_{s}",
+            ("subtalar", s),
+            f"ball_{s}",
+            "up",
+            "(Y = inversion/eversion)",
+            (f"foot.{S}",),
+        ),
+        JointDef(
+            f"ball_{s}",
+            f"subtalar_{s}",
+            ("cube", f"joint-{s}-foot-1"),
+            f"toe_end_{s}",
+            "down",
+            "toe flexion (toes curl down)",
+            toes,
+        ),
     ]
 
 
 def _centre_joints() -> list[JointDef]:
     return [
         JointDef("root", None, ("cube", "joint-ground"), "pelvis", "anterior", "(body orientation)", ("root",)),
-        JointDef("pelvis", "root", ("cube", "joint-pelvis"), "spine_01", "anterior", "anterior pelvic tilt",
-                 ("spine05", "pelvis.L", "pelvis.R")),
+        JointDef(
+            "pelvis",
+            "root",
+            ("cube", "joint-pelvis"),
+            "spine_01",
+            "anterior",
+            "anterior pelvic tilt",
+            ("spine05", "pelvis.L", "pelvis.R"),
+        ),
         JointDef("spine_01", "pelvis", ("cube", "joint-spine-4"), "spine_02", "anterior", "flexion", ("spine04",)),
         JointDef("spine_02", "spine_01", ("cube", "joint-spine-3"), "spine_03", "anterior", "flexion", ("spine03",)),
-        JointDef("spine_03", "spine_02", ("cube", "joint-spine-2"), "spine_04", "anterior", "flexion",
-                 ("spine02", "breast.L", "breast.R")),
+        JointDef(
+            "spine_03",
+            "spine_02",
+            ("cube", "joint-spine-2"),
+            "spine_04",
+            "anterior",
+            "flexion",
+            ("spine02", "breast.L", "breast.R"),
+        ),
         JointDef("spine_04", "spine_03", ("cube", "joint-spine-1"), "neck_01", "anterior", "flexion", ("spine01",)),
         JointDef("neck_01", "spine_04", ("cube", "joint-neck"), "neck_02", "anterior", "flexion", ("neck01",)),
-        JointDef("neck_02", "neck_01", ("lerp", "joint-neck", "joint-head", 1 / 3), "neck_03", "anterior", "flexion",
-                 ("neck02",)),
-        JointDef("neck_03", "neck_02", ("lerp", "joint-neck", "joint-head", 2 / 3), "head", "anterior", "flexion",
-                 ("neck03",)),
+        JointDef(
+            "neck_02",
+            "neck_01",
+            ("lerp", "joint-neck", "joint-head", 1 / 3),
+            "neck_03",
+            "anterior",
+            "flexion",
+            ("neck02",),
+        ),
+        JointDef(
+            "neck_03",
+            "neck_02",
+            ("lerp", "joint-neck", "joint-head", 2 / 3),
+            "head",
+            "anterior",
+            "flexion",
+            ("neck03",),
+        ),
         JointDef("head", "neck_03", ("cube", "joint-head"), "head_end", "anterior", "flexion (nod)", ("head",)),
         JointDef("jaw", "head", ("cube", "joint-mouth"), "jaw_end", "down", "opening", ("jaw",)),
         JointDef("eye_l", "head", ("cube", "joint-l-eye"), "eye_end_l", "down", "look down", ("eye.L",)),
@@ -118,8 +264,7 @@ def _centre_joints() -> list[JointDef]:
     ]
 
 
-JOINTS: list[JointDef] = (_centre_joints() + _side_joints("l") + _side_joints("r")
-                          + _leg_joints("l") + _leg_joints("r"))
+JOINTS: list[JointDef] = _centre_joints() + _side_joints("l") + _side_joints("r") + _leg_joints("l") + _leg_joints("r")
 JOINT_NAMES = [j.name for j in JOINTS]
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 assert len(JOINTS) == 77, len(JOINTS)
@@ -129,12 +274,16 @@ END_SITES: list[EndSiteDef] = [
     EndSiteDef("jaw_end", "jaw", ("cube", "joint-jaw"), "chin"),
 ]
 for _s in SIDES:
-    END_SITES.append(EndSiteDef(f"eye_end_{_s}", f"eye_{_s}", ("cube", f"joint-{_s}-eye-target"),
-                                "in front of the eye"))
+    END_SITES.append(
+        EndSiteDef(f"eye_end_{_s}", f"eye_{_s}", ("cube", f"joint-{_s}-eye-target"), "in front of the eye")
+    )
     END_SITES.append(EndSiteDef(f"thumb_end_{_s}", f"thumb_03_{_s}", ("cube", f"joint-{_s}-finger-1-4"), "thumb tip"))
     for _f in FINGERS:
-        END_SITES.append(EndSiteDef(f"{_f}_end_{_s}", f"{_f}_03_{_s}", ("cube", f"joint-{_s}-finger-{FINGER_MH[_f]}-4"),
-                                    f"{_f} finger tip"))
+        END_SITES.append(
+            EndSiteDef(
+                f"{_f}_end_{_s}", f"{_f}_03_{_s}", ("cube", f"joint-{_s}-finger-{FINGER_MH[_f]}-4"), f"{_f} finger tip"
+            )
+        )
     END_SITES.append(EndSiteDef(f"toe_end_{_s}", f"ball_{_s}", ("cube", f"joint-{_s}-foot-2"), "tip of the big toe"))
 END_SITE_NAMES = [e.name for e in END_SITES]
 POINT_NAMES = JOINT_NAMES + END_SITE_NAMES  # joints first, then end sites
@@ -160,6 +309,7 @@ def joint_mirror() -> np.ndarray:
 # skeletal attributes
 # ------------------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class AttributeDef:
     name: str
@@ -179,7 +329,7 @@ def _attributes() -> list[AttributeDef]:
     sc("scale_feet", "feet", ["talocrural_l", "talocrural_r"], "size of both feet (from the ankle down)")
     for s in SIDES:
         sc(f"scale_hand_{s}", "hands", [f"wrist_{s}"], "hand size (palm and fingers)")
-    for f in ("thumb",) + FINGERS:
+    for f in ("thumb", *FINGERS):
         for s in SIDES:
             j = f"thumb_02_{s}" if f == "thumb" else f"{f}_01_{s}"
             sc(f"scale_{f}_{s}", "fingers", [j], f"{f} size from the knuckle out (phalanges and thickness)")
@@ -190,14 +340,15 @@ def _attributes() -> list[AttributeDef]:
     ln("length_neck_offset", "neck", ["neck_01"], "neck base position on the upper spine")
     ln("length_neck", "neck", ["neck_02", "neck_03", "head"], "neck length (neck_01 to head)")
     for nm, grp, js, doc in (
-            ("clavicle", "arms", ["clavicle_{s}"], "sternoclavicular joint position"),
-            ("shoulder", "arms", ["scapula_{s}", "shoulder_{s}"], "shoulder width (clavicle to shoulder joint)"),
-            ("upperarm", "arms", ["upperarm_twist_{s}", "elbow_{s}"], "upper arm length"),
-            ("forearm", "arms", ["forearm_twist_{s}", "wrist_{s}"], "lower arm length"),
-            ("hip", "legs", ["hip_{s}"], "hip joint location (pelvis width/height)"),
-            ("thigh", "legs", ["thigh_twist_{s}", "knee_{s}"], "upper leg length"),
-            ("shin", "legs", ["talocrural_{s}"], "lower leg length"),
-            ("foot", "feet", ["ball_{s}"], "foot length (heel to ball)")):
+        ("clavicle", "arms", ["clavicle_{s}"], "sternoclavicular joint position"),
+        ("shoulder", "arms", ["scapula_{s}", "shoulder_{s}"], "shoulder width (clavicle to shoulder joint)"),
+        ("upperarm", "arms", ["upperarm_twist_{s}", "elbow_{s}"], "upper arm length"),
+        ("forearm", "arms", ["forearm_twist_{s}", "wrist_{s}"], "lower arm length"),
+        ("hip", "legs", ["hip_{s}"], "hip joint location (pelvis width/height)"),
+        ("thigh", "legs", ["thigh_twist_{s}", "knee_{s}"], "upper leg length"),
+        ("shin", "legs", ["talocrural_{s}"], "lower leg length"),
+        ("foot", "feet", ["ball_{s}"], "foot length (heel to ball)"),
+    ):
         for s in SIDES:
             ln(f"length_{nm}_{s}", grp, [j.format(s=s) for j in js], doc)
     for s in SIDES:
@@ -239,6 +390,7 @@ def attribute_matrices(num_points: int | None = None) -> tuple[np.ndarray, np.nd
 # MakeHuman bone folding
 # ------------------------------------------------------------------------------------------------
 
+
 def mh_bone_to_joint(rig: dict) -> dict[str, int]:
     """Every MakeHuman bone -> joint index: explicit table, else the nearest mapped ancestor."""
     explicit = {b: JOINT_INDEX[j.name] for j in JOINTS for b in j.mh_bones}
@@ -257,11 +409,12 @@ def mh_bone_to_joint(rig: dict) -> dict[str, int]:
 # pose limits (radians, Euler XYZ in the joint frame; left side, right side mirrored)
 # ------------------------------------------------------------------------------------------------
 
+
 def _limits_for(name: str) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
     base = name[:-2] if name.endswith(("_l", "_r")) else name
     for f in FINGERS:
         if base.startswith(f + "_"):
-            base = "finger" + base[len(f):]
+            base = "finger" + base[len(f) :]
     table = {
         "root": ((-np.pi, np.pi), (-np.pi / 2, np.pi / 2), (-np.pi, np.pi)),
         "pelvis": ((-np.pi, np.pi), (-np.pi / 2, np.pi / 2), (-np.pi, np.pi)),
@@ -334,9 +487,7 @@ def blender_bone_matrix(direction: np.ndarray, roll: float) -> np.ndarray:
     if theta < 1e-12:
         B = np.diag([-1.0, -1.0, 1.0])
     else:
-        B = np.array([[1 - x * x / theta, x, -x * z / theta],
-                      [-x, y, -z],
-                      [-x * z / theta, z, 1 - z * z / theta]])
+        B = np.array([[1 - x * x / theta, x, -x * z / theta], [-x, y, -z], [-x * z / theta, z, 1 - z * z / theta]])
     c, s = np.cos(roll), np.sin(roll)
     K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
     R = np.eye(3) + s * K + (1 - c) * (K @ K)

@@ -129,7 +129,7 @@ class Wheel:
         out = []
         for n in self.list(TARGETS):
             if n.endswith(".target.gz"):
-                out.append(n[len(TARGETS):-len(".target.gz")])
+                out.append(n[len(TARGETS) : -len(".target.gz")])
         return out
 
     def target(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -137,7 +137,7 @@ class Wheel:
         return parse_target(self.text(TARGETS + name + ".target.gz"))
 
     def faceunit_names(self) -> list[str]:
-        return [n[len(FACEUNITS):-len(".target")] for n in self.list(FACEUNITS) if n.endswith(".target")]
+        return [n[len(FACEUNITS) : -len(".target")] for n in self.list(FACEUNITS) if n.endswith(".target")]
 
     def faceunit(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         return parse_target(self.text(FACEUNITS + name + ".target"))
@@ -169,9 +169,15 @@ def parse_target(text: str) -> tuple[np.ndarray, np.ndarray]:
 
 # ---------------------------------------------------------------------- torch-free .pth reader
 _STORAGE_DTYPES = {
-    "FloatStorage": np.float32, "DoubleStorage": np.float64, "HalfStorage": np.float16,
-    "LongStorage": np.int64, "IntStorage": np.int32, "ShortStorage": np.int16,
-    "CharStorage": np.int8, "ByteStorage": np.uint8, "BoolStorage": np.bool_,
+    "FloatStorage": np.float32,
+    "DoubleStorage": np.float64,
+    "HalfStorage": np.float16,
+    "LongStorage": np.int64,
+    "IntStorage": np.int32,
+    "ShortStorage": np.int16,
+    "CharStorage": np.int8,
+    "ByteStorage": np.uint8,
+    "BoolStorage": np.bool_,
 }
 
 
@@ -186,8 +192,7 @@ def _rebuild_tensor_v2(storage, offset, size, stride, *args):
     item = arr.dtype.itemsize
     if len(size) == 0:
         return arr[offset].copy()
-    view = np.lib.stride_tricks.as_strided(arr[offset:], shape=tuple(size),
-                                           strides=tuple(s * item for s in stride))
+    view = np.lib.stride_tricks.as_strided(arr[offset:], shape=tuple(size), strides=tuple(s * item for s in stride))
     return np.array(view, copy=True)
 
 
@@ -217,6 +222,7 @@ class _RestrictedUnpickler(pickle.Unpickler):
             return _StorageType(name)
         if module == "collections" and name == "OrderedDict":
             import collections
+
             return collections.OrderedDict
         return _Placeholder
 
