@@ -21,12 +21,14 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from . import character
 from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
-from .rig import builder, character
+from .drivers.correctives import bake, evaluator
+from .rig import builder
 
 __all__ = [
     "AtlasError",
@@ -264,8 +266,6 @@ def set_correctives_enabled(armature, on: bool) -> None:
     """Switch the live pose correctives of a character on or off (off = corrective key zeroed)."""
     rig = _rig(armature)
     rig.atlas.correctives = bool(on)
-    from .drivers import evaluator
-
     evaluator.evaluate_now(rig)
 
 
@@ -277,27 +277,19 @@ def correctives_enabled(armature) -> bool:
 def corrective_offsets(armature, depsgraph=None):
     """(V, 3) rest-space corrective offsets currently applied to the character (zeros when off),
     or None if its model has no correctives. Forces an up-to-date evaluation."""
-    from .drivers import evaluator
-
     return evaluator.evaluate_now(_rig(armature), depsgraph)
 
 
 def bake_correctives(armature, frame_start: int, frame_end: int, step: int = 1, verbose: bool = False):
     """Bake the live correctives of a frame range into keyframed shape keys (see docs/correctives.md)."""
-    from .drivers import bake
-
     return bake.bake(_rig(armature), frame_start, frame_end, step, verbose=verbose)
 
 
 def repair_correctives(armature) -> bool:
     """(Re)create the fast live-corrective sink of a character (after Shift+D or a deleted helper).
     Returns True if the character now uses it."""
-    from .drivers import evaluator
-
     return evaluator.repair(_rig(armature))
 
 
 def clear_baked_correctives(armature) -> int:
-    from .drivers import bake
-
     return bake.clear_baked(_rig(armature))

@@ -21,7 +21,9 @@ from bpy.props import (
     StringProperty,
 )
 
+from . import character
 from .core import rigplan as _rp
+from .drivers.correctives import evaluator
 
 
 def _tag_owner(self, context):
@@ -98,14 +100,10 @@ class ATLAS_PG_ui_group(bpy.types.PropertyGroup):
 
 
 def _on_corrective_target(self, context):
-    from .drivers import evaluator
-
     evaluator.set_target(self.id_data, self.corrective_target)
 
 
 def _on_correctives(self, context):
-    from .rig import character
-
     character.apply_corrective_flag(self.id_data)
 
 
@@ -180,8 +178,6 @@ _PRESET_ITEMS: dict[str, list] = {}
 
 
 def _preset_items(self, context):
-    from .rig import character
-
     path = self.model_path
     items = _PRESET_ITEMS.get(path)
     if items is None:

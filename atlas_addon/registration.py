@@ -7,8 +7,8 @@ reverse. Register → unregister → register in one process leaves nothing behi
 
 import bpy
 
-from . import operators, preferences, props, ui
-from .drivers import evaluator
+from . import character, operators, preferences, props, ui
+from .drivers.correctives import evaluator
 from .log import get_logger
 
 log = get_logger(__name__)
@@ -30,7 +30,6 @@ POINTERS = (
 def _on_load_post(*_args):
     """After a file load: drop runtime caches keyed by object pointers (cheap, never raises)."""
     try:
-        from .rig import character
         from .ui import panels
 
         character.clear_caches()
@@ -42,7 +41,7 @@ def _on_load_post(*_args):
 
 HANDLERS = (
     (bpy.app.handlers.load_post, _on_load_post),
-    # live pose correctives (atlas_addon/drivers/evaluator.py)
+    # live pose correctives (atlas_addon/drivers/correctives/evaluator.py)
     *((getattr(bpy.app.handlers, name), fn) for name, fn in evaluator.HANDLERS),
 )
 
@@ -76,8 +75,6 @@ def unregister() -> None:
             delattr(owner, attr)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
-    from .rig import character
-
     character.clear_caches()
     evaluator.clear()
     _registered = False

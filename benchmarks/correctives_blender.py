@@ -48,7 +48,7 @@ def main() -> None:
     from atlas_addon import api
     from atlas_addon.core import load_model
     from atlas_addon.core.rotation import euler_xyz_to_matrix
-    from atlas_addon.drivers import evaluator
+    from atlas_addon.drivers.correctives import evaluator
 
     atlas_addon.register()
     model = load_model(args.model or None)

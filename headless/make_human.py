@@ -82,7 +82,7 @@ def export_files(rig, formats: list[str], out_dir: Path, stem: str) -> dict[str,
     """
     import bpy
 
-    from atlas_addon.rig import character
+    from atlas_addon import character
 
     body = character.body_of(rig)
     for o in bpy.context.view_layer.objects:
@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
         progress(f"loading model {args.model or '(built-in body)'}")
-        from atlas_addon.rig import character
+        from atlas_addon import character
 
         model = character.resolve_model(args.model or "")
         lap("load_model")

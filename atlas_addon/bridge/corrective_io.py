@@ -11,7 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["key_points", "read_bone_matrices", "read_key_coordinates", "write_key_coordinates"]
+__all__ = [
+    "key_points",
+    "read_bone_matrices",
+    "read_key_coordinates",
+    "read_point_vectors",
+    "read_rotation_channels",
+    "write_key_coordinates",
+    "write_point_vectors",
+]
 
 
 def key_points(kb):
@@ -36,4 +44,36 @@ def write_key_coordinates(key, kb, flat: np.ndarray) -> None:
 def read_bone_matrices(armature, prop: str, out: np.ndarray) -> np.ndarray:
     """``prop`` = "matrix" (armature space, evaluated) or "matrix_basis" (local channels)."""
     armature.pose.bones.foreach_get(prop, out)
+    return out
+
+
+def read_rotation_channels(armature) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pose bones' rotation channels in bone order, float64: Euler (n, 3), quaternion WXYZ
+    (n, 4), axis-angle (angle, x, y, z) (n, 4). Each bone's rotation mode says which one counts."""
+    pbs = armature.pose.bones
+    n = len(pbs)
+    eul = np.empty(n * 3, dtype=np.float32)
+    quat = np.empty(n * 4, dtype=np.float32)
+    aa = np.empty(n * 4, dtype=np.float32)
+    pbs.foreach_get("rotation_euler", eul)
+    pbs.foreach_get("rotation_quaternion", quat)
+    pbs.foreach_get("rotation_axis_angle", aa)
+    return (
+        eul.reshape(n, 3).astype(np.float64),
+        quat.reshape(n, 4).astype(np.float64),
+        aa.reshape(n, 4).astype(np.float64),
+    )
+
+
+def write_point_vectors(mesh, attribute: str, flat: np.ndarray) -> None:
+    """Write flat float32 (3V,) values into a FLOAT_VECTOR point attribute and tag the mesh."""
+    mesh.attributes[attribute].data.foreach_set("vector", flat)
+    mesh.update_tag()
+
+
+def read_point_vectors(mesh, attribute: str, out: np.ndarray | None = None) -> np.ndarray:
+    """Flat float32 (3V,) values of a FLOAT_VECTOR point attribute."""
+    if out is None:
+        out = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.attributes[attribute].data.foreach_get("vector", out)
     return out

@@ -47,6 +47,11 @@ class LiveCorrectives:
         self.state.reset()
         self._last_input.clear()
 
+    def forget_input(self) -> None:
+        """Forget the last host input, so the next ``update_from_host`` recomputes even when the
+        matrices are unchanged (the incremental state is kept)."""
+        self._last_input.clear()
+
     @property
     def delta(self) -> np.ndarray:
         """Current offsets (V, 3) float64 in the model's vertex order."""

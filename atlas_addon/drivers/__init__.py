@@ -1,11 +1,12 @@
-"""Native drivers of a character (:mod:`.apply`), built from :func:`atlas_addon.core.driverplan.plan_drivers`.
+"""What drives a built body in Blender.
 
-Hook point for the live pose-corrective evaluator (a future ``evaluator.py`` here): every character
-has exactly one corrective shape key, :data:`atlas_addon.core.rigplan.CORRECTIVE_KEY`
-(``ATLAS_corrective``, value 1, locked, all-zero offsets, muted when ``Object.atlas.correctives`` is
-off). The evaluator finds it with :func:`atlas_addon.rig.character.corrective_key`, reads the
-armature-space pose matrices with ``pose.bones.foreach_get("matrix")`` (what
-:class:`atlas_addon.core.live.LiveCorrectives` consumes) and writes Basis + offsets with
-:func:`atlas_addon.rig.character.write_corrective_offsets` (foreach_set + ``update_tag``). Its
-handlers are registered in ``registration.py`` next to ``HANDLERS``.
+* :mod:`.native`: Blender's own drivers of a character (simple expressions only, so files work with
+  auto-run off), materialised from :func:`atlas_addon.core.driverplan.plan_drivers`.
+* :mod:`.correctives`: the live sparse non-linear pose correctives: the persistent handlers that
+  evaluate them (:mod:`.correctives.evaluator`), where the offsets go (:mod:`.correctives.sink`:
+  a Geometry Nodes helper attribute or the ``ATLAS_corrective`` shape key) and the bake to keyframed
+  shape keys (:mod:`.correctives.bake`).
+
+Imports go one way: ``drivers`` uses :mod:`atlas_addon.character`, :mod:`atlas_addon.bridge` and
+:mod:`atlas_addon.core`; it never imports the generator (:mod:`atlas_addon.rig`), which installs it.
 """

@@ -3,10 +3,9 @@
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from .. import api
+from .. import api, character
 from ..core import rigplan as rp
 from ..core.errors import AtlasError
-from ..rig import character
 from .base import AtlasOperatorMixin
 
 

@@ -3,9 +3,9 @@
 import bpy
 from bpy.props import IntProperty
 
+from .. import character
 from ..core.errors import AtlasError
-from ..drivers import bake as bake_mod
-from ..rig import character
+from ..drivers.correctives import bake as bake_mod
 from .base import RERAISE, AtlasOperatorMixin
 
 

@@ -1,6 +1,7 @@
 """Rig generation: materialise a :class:`~atlas_addon.core.rigplan.RigPlan` in Blender.
 
-* :mod:`.builder`: mode-grouped passes (armature + all edit bones in one Edit-mode pass, pose
-  settings, body mesh + vertex groups + shape keys, parameters, drivers).
-* :mod:`.character`: finding characters, their model and body, and reading/writing parameters.
+:mod:`.builder` runs mode-grouped passes (armature + all edit bones in one Edit-mode pass, pose
+settings, body mesh + vertex groups + shape keys, parameters, drivers, corrective sink). What a
+character *is* once built (finding its body and model, reading/writing parameters) lives in
+:mod:`atlas_addon.character`, shared by every layer.
 """

@@ -22,14 +22,15 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from .. import character
 from ..bridge import armature_io, mesh_io
 from ..core import Params
 from ..core import driverplan as dp
 from ..core import rigplan as rp
 from ..core.errors import AtlasModelError
-from ..drivers import apply as drivers_apply
+from ..drivers import native as drivers_native
+from ..drivers.correctives import sink as corrective_sink
 from ..log import get_logger
-from . import character
 
 log = get_logger(__name__)
 
@@ -263,13 +264,11 @@ def build_character(
     timer.lap("params")
 
     # 6. drivers
-    fcs = drivers_apply.apply_plan(dplan, rig, me.shape_keys)
+    fcs = drivers_native.apply_plan(dplan, rig, me.shape_keys)
     timer.lap("drivers")
 
     character.apply_corrective_flag(rig)
     if model.has_correctives:  # 7. live-corrective sink (helper object + Geometry Nodes modifier)
-        from ..drivers import corrective_sink
-
         corrective_sink.ensure(rig)
     timer.lap("correctives")
     if params is not None:
@@ -316,8 +315,8 @@ def rebuild_drivers(rig, model=None) -> int:
     body = character.body_of(rig)
     plan = dp.plan_drivers(model, rp.plan_mesh(model))
     key = body.data.shape_keys if body is not None else None
-    drivers_apply.remove_drivers(rig, key)
-    fcs = drivers_apply.apply_plan(plan, rig, key)
+    drivers_native.remove_drivers(rig, key)
+    fcs = drivers_native.apply_plan(plan, rig, key)
     a.fingerprint = rp.rig_fingerprint(model)
     a.model_name = model.name
     rig.update_tag()

@@ -4,12 +4,12 @@ hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_
 
 import bpy
 
+from .. import character
 from ..bridge import armature_io
 from ..core import Params
 from ..core import rigplan as rp
 from ..core.measure import measure
 from ..log import get_logger, log_once
-from ..rig import character
 
 log = get_logger(__name__)
 

@@ -4,9 +4,8 @@ import bpy
 import numpy as np
 from atlas_bpy_helpers import random_params
 
-from atlas_addon import api
-from atlas_addon.drivers import apply as drivers_apply
-from atlas_addon.rig import character
+from atlas_addon import api, character
+from atlas_addon.drivers import native as drivers_native
 
 
 def test_two_characters_are_independent(model_path, model, rng):
@@ -44,7 +43,7 @@ def test_duplicate_keeps_working(model_path, model, rng):
         and cbody.parent == copy
         and next(m for m in cbody.modifiers if m.type == "ARMATURE").object == copy
     )
-    for fc in drivers_apply.iter_character_drivers(copy, cbody.data.shape_keys):  # every target remapped
+    for fc in drivers_native.iter_character_drivers(copy, cbody.data.shape_keys):  # every target remapped
         for v in fc.driver.variables:
             assert v.targets[0].id in (copy, cbody.data.shape_keys), (fc.data_path, v.targets[0].id)
     v_orig = api.evaluated_vertices(rig)

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from atlas_bpy_helpers import random_params
 
-from atlas_addon import api
+from atlas_addon import api, character
 from atlas_addon.core import Params
 from atlas_addon.core import rigplan as rp
 from atlas_addon.core.posing import local_rotations
 from atlas_addon.core.rotation import matrix_to_euler_xyz
-from atlas_addon.drivers import bake, evaluator
-from atlas_addon.rig import character
+from atlas_addon.drivers.correctives import bake, evaluator
 
 TOL = 1e-5
 
@@ -286,7 +285,7 @@ def test_bake_operator_and_cancel(corr_model_path, model, rng):
 
 
 def test_fast_nodes_sink_by_default_and_duplicates_repair(corr_model_path, model, rng):
-    from atlas_addon.drivers import corrective_sink
+    from atlas_addon.drivers.correctives import sink as corrective_sink
 
     rig = api.create_human(bpy.context, model=corr_model_path, name="Orig")
     assert evaluator.sink_kind(rig) == "NODES"
@@ -353,7 +352,7 @@ def test_shape_key_target_gives_the_same_result(corr_model_path, model, rng):
 
 
 def corrective_sink_read(helper):
-    from atlas_addon.drivers import corrective_sink
+    from atlas_addon.drivers.correctives import sink as corrective_sink
 
     return corrective_sink.read_nodes(helper)
 

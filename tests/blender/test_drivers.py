@@ -6,18 +6,17 @@ import numpy as np
 import pytest
 from atlas_bpy_helpers import random_params
 
-from atlas_addon import api
+from atlas_addon import api, character
 from atlas_addon.core import Params
 from atlas_addon.core import driverplan as dp
 from atlas_addon.core import rigplan as rp
 from atlas_addon.core.testing import make_test_model
-from atlas_addon.drivers import apply as drivers_apply
-from atlas_addon.rig import character
+from atlas_addon.drivers import native as drivers_native
 
 
 def _drivers(rig):
     body = character.body_of(rig)
-    return list(drivers_apply.iter_character_drivers(rig, body.data.shape_keys))
+    return list(drivers_native.iter_character_drivers(rig, body.data.shape_keys))
 
 
 def test_every_driver_is_simple_valid_and_planned(model_path, model):
@@ -30,7 +29,7 @@ def test_every_driver_is_simple_valid_and_planned(model_path, model):
         d = fc.driver
         assert d.type == "SCRIPTED" and d.is_valid and d.is_simple_expression, (fc.data_path, d.expression)
         assert len(fc.keyframe_points) == 0 and len(fc.modifiers) == 0
-        spec = drivers_apply.spec_for(plan, fc)
+        spec = drivers_native.spec_for(plan, fc)
         assert spec is not None and d.expression == spec.expression
         assert [v.name for v in d.variables] == [v.name for v in spec.variables]
         for v, vs in zip(d.variables, spec.variables):
@@ -44,7 +43,7 @@ def test_rebuild_is_idempotent(model_path, model):
     rig = api.create_human(bpy.context, model=model_path)
     before = [(fc.data_path, fc.array_index, fc.driver.expression, len(fc.driver.variables)) for fc in _drivers(rig)]
     assert api.rebuild_drivers(rig) == len(before)
-    drivers_apply.apply_plan(dp.plan_drivers(model, rp.plan_mesh(model)), rig, character.body_of(rig).data.shape_keys)
+    drivers_native.apply_plan(dp.plan_drivers(model, rp.plan_mesh(model)), rig, character.body_of(rig).data.shape_keys)
     after = [(fc.data_path, fc.array_index, fc.driver.expression, len(fc.driver.variables)) for fc in _drivers(rig)]
     assert sorted(before) == sorted(after)
 

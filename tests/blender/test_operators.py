@@ -4,11 +4,10 @@ import bpy
 import numpy as np
 import pytest
 
-from atlas_addon import api
+from atlas_addon import api, character
 from atlas_addon.core import rigplan as rp
 from atlas_addon.operators import base as op_base
 from atlas_addon.operators.character_ops import OPERATOR_CLASSES
-from atlas_addon.rig import character
 
 
 def _rig():

@@ -3,10 +3,9 @@
 import bpy
 import numpy as np
 
-from atlas_addon import api
+from atlas_addon import api, character
 from atlas_addon.bridge import mesh_io
 from atlas_addon.core import rigplan as rp
-from atlas_addon.rig import character
 
 
 def _build(model_path):
@@ -101,7 +100,7 @@ def test_parameter_collections(model_path, model):
 
 
 def test_corrective_hook_writes_offsets(model_path, model):
-    from atlas_addon.drivers import evaluator
+    from atlas_addon.drivers.correctives import evaluator
 
     evaluator.unregister_handlers()  # the live evaluator would rewrite the key from the rest pose
     try:

@@ -27,13 +27,14 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from ..bridge import anim_io
-from ..bridge import corrective_io as cio
-from ..core import rigplan as rp
-from ..core.live import LiveCorrectives
-from ..core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
-from ..log import get_logger, log_once
-from . import corrective_sink as sink
+from ... import character
+from ...bridge import anim_io
+from ...bridge import corrective_io as cio
+from ...core import rigplan as rp
+from ...core.live import LiveCorrectives
+from ...core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
+from ...log import get_logger, log_once
+from . import sink
 
 log = get_logger(__name__)
 
@@ -115,7 +116,6 @@ def _entry(rig):
     a = rig.atlas
     if not a.has_correctives:
         return None
-    from ..rig import character
 
     body = character.body_of(rig)
     if body is None or body.data.shape_keys is None:
@@ -165,7 +165,7 @@ def _resolve_sink(rig, body, e) -> None:
         mod = sink.modifier(body)
         if mod is not None and mod.node_group is not None:
             try:
-                ident = sink._input_identifier(mod.node_group)
+                ident = sink.input_identifier(mod.node_group)
                 if mod[ident] is not None:
                     mod[ident] = None
             except (KeyError, RuntimeError):
@@ -198,7 +198,6 @@ def _schedule_repair(rig_name: str) -> None:
 def set_target(rig, target: str) -> None:
     """Switch a character between the nodes sink and the shape-key sink (called from the property
     update, outside the handlers): the sink being left is zeroed, the next update writes the other."""
-    from ..rig import character
 
     body = character.body_of(rig)
     if body is None:
@@ -350,15 +349,7 @@ def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None
     """Host-order local rotations from the rotation channels (f-curves at ``frame`` override)."""
     pbs = rig.pose.bones
     n = len(pbs)
-    eul = np.empty(n * 3, dtype=np.float32)
-    quat = np.empty(n * 4, dtype=np.float32)
-    aa = np.empty(n * 4, dtype=np.float32)
-    pbs.foreach_get("rotation_euler", eul)
-    pbs.foreach_get("rotation_quaternion", quat)
-    pbs.foreach_get("rotation_axis_angle", aa)
-    eul = eul.reshape(n, 3).astype(np.float64)
-    quat = quat.reshape(n, 4).astype(np.float64)
-    aa = aa.reshape(n, 4).astype(np.float64)
+    eul, quat, aa = cio.read_rotation_channels(rig)
     if frame is not None:
         for bone, kind, idx, fc in _rotation_fcurves(rig, e):
             (eul, quat, aa)[kind][bone, idx] = fc.evaluate(frame)
@@ -541,7 +532,7 @@ def evaluate_now(rig, depsgraph=None) -> np.ndarray | None:
     e.dirty = True
     src = rig.evaluated_get(depsgraph)
     cio.read_bone_matrices(src, "matrix", e.buf)
-    e.live._last_input.clear()
+    e.live.forget_input()
     e.live.update_from_host(e.buf)
     _apply(rig, e, key, kb, basis_kb, None, True)
     if rig.atlas.correctives and not rig.atlas.correctives_baked:

@@ -16,11 +16,12 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..bridge import anim_io
-from ..bridge import corrective_io as cio
-from ..core import rigplan as rp
-from ..core.errors import AtlasError
-from ..log import get_logger
+from ... import character
+from ...bridge import anim_io
+from ...bridge import corrective_io as cio
+from ...core import rigplan as rp
+from ...core.errors import AtlasError
+from ...log import get_logger
 from . import evaluator
 
 log = get_logger(__name__)
@@ -37,7 +38,6 @@ class BakeResult:
 
 
 def _body_key(rig):
-    from ..rig import character
 
     body = character.body_of(rig)
     if body is None or body.data.shape_keys is None:
@@ -50,7 +50,6 @@ def _body_key(rig):
 
 
 def baked_keys(rig) -> list:
-    from ..rig import character
 
     body = character.body_of(rig)
     if body is None or body.data.shape_keys is None:
@@ -60,7 +59,6 @@ def baked_keys(rig) -> list:
 
 def clear_baked(rig) -> int:
     """Remove baked corrective keys (and their keyframes); live evaluation resumes."""
-    from ..rig import character
 
     body = character.body_of(rig)
     removed = 0
@@ -113,7 +111,7 @@ def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[
                 kb = body.shape_key_add(name=f"{BAKE_PREFIX}{f:05d}", from_mix=False)
                 kb.slider_min, kb.slider_max = 0.0, 1.0
                 kb.value = 0.0
-                cio.key_points(kb).foreach_set("co", basis + delta.reshape(-1).astype(np.float32))
+                cio.write_key_coordinates(key, kb, basis + delta.reshape(-1).astype(np.float32))
                 result.keys += 1
                 result.max_offset = max(result.max_offset, float(np.linalg.norm(delta, axis=1).max()))
             prev_delta, prev_kb = delta, kb

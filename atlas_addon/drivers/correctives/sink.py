@@ -13,7 +13,8 @@ re-copy the whole Key datablock (102 keys × 13.7k vertices: +2.5 ms).
 character has no valid helper (a model built before this sink existed, a helper deleted or shared
 by a Shift+D duplicate) until :func:`ensure` repairs it; also the format bakes and exports rely on.
 
-Only :mod:`atlas_addon.drivers.evaluator` writes through this module.
+Only :mod:`atlas_addon.drivers.correctives.evaluator` writes through this module; the bulk
+reads and writes themselves are in :mod:`atlas_addon.bridge.corrective_io`.
 """
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..bridge import corrective_io as cio
-from ..core import rigplan as rp
-from ..log import get_logger
+from ... import character
+from ...bridge import corrective_io as cio
+from ...core import rigplan as rp
+from ...log import get_logger
 
 log = get_logger(__name__)
 
@@ -71,7 +73,7 @@ def node_group() -> bpy.types.NodeTree:
     return ng
 
 
-def _input_identifier(ng) -> str:
+def input_identifier(ng) -> str:
     for item in ng.interface.items_tree:
         if getattr(item, "in_out", None) == "INPUT" and item.name == "Offsets":
             return item.identifier
@@ -88,8 +90,6 @@ def helper_of(rig, body=None):
     if helper is None or helper.type != "MESH" or helper.parent != rig:
         return None
     if body is None:
-        from ..rig import character
-
         body = character.body_of(rig)
     if body is None or len(helper.data.vertices) != len(body.data.vertices):
         return None
@@ -97,7 +97,7 @@ def helper_of(rig, body=None):
     if mod is None or mod.node_group is None:
         return None
     try:
-        if mod[_input_identifier(mod.node_group)] is not helper:
+        if mod[input_identifier(mod.node_group)] is not helper:
             return None
     except (KeyError, RuntimeError):
         return None
@@ -109,7 +109,6 @@ def helper_of(rig, body=None):
 def ensure(rig) -> bool:
     """Create or repair the nodes sink of a character (not inside depsgraph handlers). True if the
     character has a working nodes sink afterwards."""
-    from ..rig import character
 
     body = character.body_of(rig)
     if body is None or not rig.atlas.has_correctives:
@@ -131,7 +130,7 @@ def ensure(rig) -> bool:
         me.vertices.add(V)
     if ATTRIBUTE not in me.attributes:
         me.attributes.new(ATTRIBUTE, "FLOAT_VECTOR", "POINT")
-    me.attributes[ATTRIBUTE].data.foreach_set("vector", np.zeros(V * 3, dtype=np.float32))
+    cio.write_point_vectors(me, ATTRIBUTE, np.zeros(V * 3, dtype=np.float32))
     me.update()
     helper.hide_viewport = True
     helper.hide_render = True
@@ -143,7 +142,7 @@ def ensure(rig) -> bool:
     if mod is None:
         mod = body.modifiers.new(MODIFIER, "NODES")
     mod.node_group = ng
-    mod[_input_identifier(ng)] = helper
+    mod[input_identifier(ng)] = helper
     mod.show_in_editmode = False
     idx = list(body.modifiers).index(mod)
     if idx != 0:
@@ -161,20 +160,15 @@ def zero_shape_key(body) -> None:
 
 
 def write_nodes(helper, flat: np.ndarray) -> None:
-    helper.data.attributes[ATTRIBUTE].data.foreach_set("vector", flat)
-    helper.data.update_tag()
+    cio.write_point_vectors(helper.data, ATTRIBUTE, flat)
 
 
 def read_nodes(helper) -> np.ndarray:
-    V = len(helper.data.vertices)
-    out = np.empty(V * 3, dtype=np.float32)
-    helper.data.attributes[ATTRIBUTE].data.foreach_get("vector", out)
-    return out.reshape(-1, 3)
+    return cio.read_point_vectors(helper.data, ATTRIBUTE).reshape(-1, 3)
 
 
 def remove(rig) -> None:
     """Delete a character's helper object and modifier (e.g. before rebuilding)."""
-    from ..rig import character
 
     body = character.body_of(rig)
     if body is not None and modifier(body) is not None:

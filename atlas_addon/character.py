@@ -8,12 +8,13 @@ import logging
 import bpy
 import numpy as np
 
-from ..bridge import armature_io, mesh_io
-from ..core import Params, load_model
-from ..core import rigplan as rp
-from ..core.errors import AtlasModelError
-from ..core.rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
-from ..log import get_logger, log_once
+from . import preferences
+from .bridge import armature_io, mesh_io
+from .core import Params, load_model
+from .core import rigplan as rp
+from .core.errors import AtlasModelError
+from .core.rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
+from .log import get_logger, log_once
 
 log = get_logger(__name__)
 
@@ -69,8 +70,6 @@ def body_of(rig):
 
 
 def _prefs_default_model() -> str:
-    from .. import preferences
-
     prefs = preferences.get_preferences()
     return prefs.default_model_path if prefs is not None else ""
 

@@ -1,0 +1,1 @@
+"""Live pose correctives in Blender: evaluator (handlers), sink (where offsets are written), bake."""
