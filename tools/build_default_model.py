@@ -104,6 +104,8 @@ class BuildConfig:
     num_skeleton: int = 16
     ridge: float = 1e-6
     template_iterations: int = 3
+    hand_components: int = 9
+    hand_samples: int = 4000
 
 
 # ------------------------------------------------------------------------------------------------
@@ -378,6 +380,15 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
             "numpy": np.__version__,
         },
     }
+    # --- hand-pose basis (hand_pca_left/right): from the hand presets of atlas_addon.core.hands on
+    # this skeleton (the pinch is solved on it) and random plausible poses around them
+    hands, hand_info = hand_blocks(arrays, meta, cfg)
+    arrays.update(hands)
+    meta["hand_pca"] = hand_info
+    log(
+        f"[build] hand basis: {hand_info['components']} components per hand explain "
+        f"{100 * hand_info['explained_variance']:.1f}% of the training poses ({time.time() - t0:.1f}s)"
+    )
     diag = {
         "seconds": time.time() - t0,
         "fit_joint_error_mm": float(fit_err.mean() * 1e3),
@@ -387,6 +398,15 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
     }
     log(f"[build] done in {diag['seconds']:.1f}s")
     return arrays, meta, diag
+
+
+def hand_blocks(arrays: dict, meta: dict, cfg: BuildConfig) -> tuple[dict[str, np.ndarray], dict]:
+    """The ``hand_pca_left/right`` blocks (format §4.11) for the model built so far."""
+    from atlas_addon.core import hands
+    from atlas_addon.core.model import Model
+
+    model = Model.from_arrays(arrays, meta)
+    return hands.build_hand_basis(model, cfg.hand_components, cfg.hand_samples, seed=cfg.seed)
 
 
 def build_date() -> str:
