@@ -24,11 +24,15 @@ import numpy as np
 from . import character
 from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path
+from .core import hands as core_hands
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
 from .drivers.correctives import bake, evaluator
 from .rig import builder
+from .rig import hands as rig_hands
+from .rig import lod as rig_lod
+from .rig import measure as rig_measure
 
 __all__ = [
     "AtlasError",
@@ -43,7 +47,13 @@ __all__ = [
     "evaluated_vertices",
     "find_characters",
     "get_params",
+    "hand_pose",
+    "hand_presets",
+    "key_hand_pose",
+    "lod",
+    "lod_names",
     "measurements",
+    "mirror_hand",
     "model_of",
     "pose_preset",
     "presets",
@@ -53,7 +63,12 @@ __all__ = [
     "reset_params",
     "sample",
     "set_correctives_enabled",
+    "set_lod",
+    "set_measurements",
     "set_params",
+    "solve_to_targets",
+    "sync_hand_sliders",
+    "targets_from_current",
 ]
 
 
@@ -104,6 +119,7 @@ def create_human(
     collection=None,
     params: Params | None = None,
     report: builder.BuildReport | None = None,
+    lod: str | None = None,
 ):
     """Create a character and return its armature object.
 
@@ -111,6 +127,7 @@ def create_human(
     model : None (built-in / preferences default), a model file path, or a :class:`Model` loaded from a file
     seed : draw a random identity with this seed instead of a preset
     params : full parameters to apply (overrides preset/seed)
+    lod : a level of detail of the model (``Model.lod_names``) for the body mesh (None = full)
     """
     context, scene = _context_scene(context_or_scene)
     m, path = _resolve(model)
@@ -129,7 +146,16 @@ def create_human(
         rig.atlas.preset = preset
     if seed is not None:
         rig.atlas.seed = int(seed)
+    _init_artist_controls(rig, m)
+    if lod and lod.lower() != "full":
+        rig_lod.set_lod(rig, lod)
     return rig
+
+
+def _init_artist_controls(rig, model) -> None:
+    """Measurement targets and hand sliders of a new character (issue 14)."""
+    rig_measure.fill_targets(rig, model)
+    rig_hands.fill_sliders(rig, model)
 
 
 def model_of(armature) -> Model:
@@ -293,3 +319,92 @@ def repair_correctives(armature) -> bool:
 
 def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
+
+
+# ------------------------------------------------------------------ artist controls (issue 14)
+# Body by measurements, hand poses and levels of detail. Blender parts in atlas_addon/rig/
+# (measure.py, hands.py, lod.py); the maths in atlas_addon/core/ (measure/, hands.py, lod.py).
+
+
+def set_measurements(armature, unit: str = "cm", hold=None, **targets):
+    """Solve the character to measurement targets and apply the new identity; returns the
+    :class:`~atlas_addon.core.measure.SolveReport` (``.all_reached``, ``.targets[name].shortfall``,
+    ``.lines()``).
+
+    ``api.set_measurements(rig, height=180, waist=78)`` — values in ``unit`` ("cm" default, or "m");
+    names from ``atlas_addon.core.measure.MEASUREMENT_NAMES``. Lengths are met through the skeleton,
+    girths through the surface shape, everything else stays close to the current identity and
+    inside ±3σ of the prior; ``hold`` ("girths", "all" or names) keeps untargeted measurements.
+    Pose, expressions and transform are kept. Raises ParamsError for unknown names or bad values.
+    """
+    scale = {"cm": 0.01, "m": 1.0, "mm": 0.001}.get(unit)
+    if scale is None:
+        raise ParamsError(f"unit must be 'cm', 'm' or 'mm', got {unit!r}")
+    rig = _rig(armature)
+    return rig_measure.solve(rig, {k: float(v) * scale for k, v in targets.items()}, hold=hold)
+
+
+def solve_to_targets(armature):
+    """Solve to the targets stored on the character (the Measurements panel: ticked targets, cm,
+    and its "Keep" setting); returns the SolveReport."""
+    rig = _rig(armature)
+    rig_measure.fill_targets(rig, character.model_for(rig))
+    return rig_measure.solve(rig)
+
+
+def targets_from_current(armature, only_unused: bool = False) -> None:
+    """Set the stored measurement targets to the character's current measurements."""
+    rig_measure.targets_from_current(_rig(armature), only_unused)
+
+
+def hand_presets() -> tuple[str, ...]:
+    """Names of the hand-pose presets."""
+    return core_hands.PRESETS
+
+
+def hand_pose(armature, side: str, name_or_coeffs, amount: float = 1.0, key: bool = False, frame=None) -> np.ndarray:
+    """Pose one hand ("left"/"right") with a preset name (:func:`hand_presets`) or hand-basis
+    coefficients (the model's ``hand_pca`` block; unit = one standard deviation), blended from the
+    current pose by ``amount``. Writes the finger bones (``key=True`` keyframes them at ``frame``,
+    default the current frame); live correctives follow. Returns the full pose (J, 3)."""
+    return rig_hands.apply(_rig(armature), side, name_or_coeffs, amount, keyframe=key, frame=frame)
+
+
+def key_hand_pose(armature, side: str, frame=None) -> int:
+    """Keyframe the rotations of one hand's bones; returns the number of bones keyed."""
+    return rig_hands.key(_rig(armature), side, frame)
+
+
+def mirror_hand(armature, source: str = "left", key: bool = False) -> np.ndarray:
+    """Copy one hand's pose onto the other, mirrored (the model's mirror rule); returns the pose."""
+    return rig_hands.mirror(_rig(armature), source, keyframe=key)
+
+
+def sync_hand_sliders(armature) -> None:
+    """Set both hands' basis sliders to the closest fit of their current pose (no bone writes)."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    rig_hands.fill_sliders(rig, model)
+    for side in ("left", "right"):
+        rig_hands.sync_sliders(rig, side, model)
+
+
+def lod_names(armature_or_model=None) -> list[str]:
+    """The levels of detail of a character's model (or a Model / the built-in body)."""
+    if armature_or_model is None:
+        return list(character.resolve_model("").lod_names)
+    if isinstance(armature_or_model, Model):
+        return list(armature_or_model.lod_names)
+    return list(model_of(armature_or_model).lod_names)
+
+
+def lod(armature) -> str:
+    """The character's current level of detail ("" = the full mesh)."""
+    return _rig(armature).atlas.lod
+
+
+def set_lod(armature, name: str | None) -> None:
+    """Switch the body mesh to a level of detail of the model (``None``/""/"full" = the full mesh).
+    The LOD mesh deforms like the full body through the model's barycentric vertex map: shape keys,
+    skin weights, UVs and live correctives are all mapped; exports see the LOD mesh."""
+    rig_lod.set_lod(_rig(armature), name)

@@ -116,6 +116,14 @@ def preset_names_for(path: str) -> list[str]:
         return []
 
 
+def lod_names_for(path: str) -> list[str]:
+    """LOD names of the model new characters would use (empty for a broken/missing model)."""
+    try:
+        return list(resolve_model(path or default_model_setting()).lod_names)
+    except Exception:  # noqa: BLE001 - the UI lists no LODs for a broken/missing model
+        return []
+
+
 _ORDER_CACHE: dict[int, tuple[tuple[str, ...], np.ndarray]] = {}
 
 

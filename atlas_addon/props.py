@@ -24,6 +24,10 @@ from bpy.props import (
 from . import character
 from .core import rigplan as _rp
 from .drivers.correctives import evaluator
+from .log import get_logger, log_once
+from .rig import hands as hand_pose
+
+_log = get_logger(__name__)
 
 
 def _tag_owner(self, context):
@@ -99,6 +103,67 @@ class ATLAS_PG_ui_group(bpy.types.PropertyGroup):
     expanded: BoolProperty(name="Expanded", default=False)
 
 
+# ------------------------------------------------------------------------------------ artist controls
+# Measurement targets, hand-pose basis sliders and the level-of-detail switch (issue 14). The
+# sliders write the finger bones (rig.hands), so the hand pose itself is keyable on the bones.
+
+
+class ATLAS_PG_measure_target(bpy.types.PropertyGroup):
+    """One measurement target of a character (``name`` = the measurement key, e.g. "waist")."""
+
+    use: BoolProperty(name="Target", default=False, description="Solve to this measurement")
+    value: FloatProperty(
+        name="Target (cm)",
+        description="Target value in centimetres",
+        default=0.0,
+        min=0.0,
+        max=400.0,
+        soft_min=10.0,
+        soft_max=250.0,
+        precision=1,
+        step=50,
+        options=set(),  # a target is a setting, not animation
+    )
+
+
+def _on_hand(side: str):
+    def update(self, context):
+        rig = self.id_data
+        if rig is None or hand_pose.GUARD:
+            return
+        try:
+            hand_pose.apply_sliders(rig, side, context)
+        except Exception as exc:  # noqa: BLE001 - a property update must never raise into Blender
+            log_once(_log, f"hand:{rig.name}:{exc}", f"ATLAS: hand pose of '{rig.name}' failed: {exc}")
+
+    return update
+
+
+def _hand_value(side: str):
+    return FloatProperty(
+        name="Value",
+        description=f"{side.title()} hand-pose basis coefficient (standard deviations of the training poses); "
+        "writes the finger bones, key them to animate",
+        default=0.0,
+        min=-5.0,
+        max=5.0,
+        soft_min=-3.0,
+        soft_max=3.0,
+        precision=2,
+        step=10,
+        options=set(),  # the bones carry the (keyable) pose; the sliders are how it is set
+        update=_on_hand(side),
+    )
+
+
+class ATLAS_PG_hand_left_value(bpy.types.PropertyGroup):
+    value: _hand_value("left")
+
+
+class ATLAS_PG_hand_right_value(bpy.types.PropertyGroup):
+    value: _hand_value("right")
+
+
 def _on_corrective_target(self, context):
     evaluator.set_target(self.id_data, self.corrective_target)
 
@@ -172,6 +237,27 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
     show_all_shapes: BoolProperty(name="Show All", default=False, description="Show every surface shape slider")
     attribute_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
     expression_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
+    # --- artist controls (issue 14; classes below): measurement targets, hand basis, level of detail
+    measure_targets: CollectionProperty(type=ATLAS_PG_measure_target)
+    measure_hold: EnumProperty(
+        name="Keep",
+        items=[
+            ("NONE", "Nothing", "Only the parameters are kept close to the current identity"),
+            ("GIRTHS", "Other Girths", "Untargeted girths keep their current values"),
+            ("ALL", "All Others", "Every untargeted measurement keeps its current value"),
+        ],
+        default="NONE",
+        description="What else the solver keeps when it meets the targets",
+    )
+    measure_report: StringProperty(name="Last Solve", description="Result of the last solve to targets")
+    hand_left: CollectionProperty(type=ATLAS_PG_hand_left_value)
+    hand_right: CollectionProperty(type=ATLAS_PG_hand_right_value)
+    show_hand_basis: BoolProperty(name="Basis Sliders", default=False, description="Show the hand-pose basis sliders")
+    lod: StringProperty(
+        name="Level of Detail",
+        default="",
+        description="The body mesh's level of detail (empty = the full model mesh; see api.set_lod)",
+    )
 
 
 _PRESET_ITEMS: dict[str, list] = {}
@@ -192,6 +278,20 @@ def _preset_items(self, context):
 
 def clear_preset_cache() -> None:
     _PRESET_ITEMS.clear()
+    _LOD_ITEMS.clear()
+
+
+_LOD_ITEMS: dict[str, list] = {}
+
+
+def _lod_items(self, context):
+    path = self.model_path
+    items = _LOD_ITEMS.get(path)
+    if items is None:
+        items = [("FULL", "Full", "The model's full mesh")]
+        items += [(n, n.replace("_", " ").title(), f"Level of detail '{n}'") for n in character.lod_names_for(path)]
+        _LOD_ITEMS[path] = items
+    return items
 
 
 def _on_scene_model_path(self, context):
@@ -208,9 +308,21 @@ class ATLAS_PG_scene(bpy.types.PropertyGroup):
     preset: EnumProperty(name="Preset", items=_preset_items, description="Identity of new characters")
     use_random: BoolProperty(name="Random", default=False, description="Draw a random identity from the model prior")
     seed: IntProperty(name="Seed", default=0, min=0, description="Random seed")
+    lod: EnumProperty(name="Detail", items=_lod_items, description="Level of detail of new characters' body mesh")
+    hand_amount: FloatProperty(
+        name="Amount",
+        default=1.0,
+        min=0.0,
+        max=1.0,
+        subtype="FACTOR",
+        description="How far the hand-pose buttons move the hand from its current pose to the preset",
+    )
 
 
 PROPERTY_CLASSES = (
+    ATLAS_PG_measure_target,
+    ATLAS_PG_hand_left_value,
+    ATLAS_PG_hand_right_value,
     ATLAS_PG_shape_value,
     ATLAS_PG_expression_value,
     ATLAS_PG_latent_value,

@@ -278,6 +278,10 @@ def preset_pose(model, side: str, name: str, identity: Params | None = None) -> 
     name = name.lower()
     if name == "spread":
         name = "open"
+    if name == "rest":  # every finger joint at zero: the model's rest hand
+        if hand_layout(model, side) is None:
+            raise ValueError(f"model '{model.name}' has no recognisable {side} hand")
+        return np.zeros((model.num_joints, 3))
     if name not in _TABLE:
         raise ValueError(f"unknown hand pose {name!r} (presets: {', '.join(PRESETS)})")
     lay = hand_layout(model, side)

@@ -26,6 +26,7 @@ class ATLAS_OT_add_human(AtlasOperatorMixin, bpy.types.Operator):
     model_path: StringProperty(
         name="Model File", subtype="FILE_PATH", default="", description="ATLAS model file (empty = the built-in body)"
     )
+    lod: StringProperty(name="Level of Detail", default="", description="LOD of the body mesh (empty = full)")
     use_scene_settings: BoolProperty(
         name="Use Panel Settings",
         default=False,
@@ -40,12 +41,14 @@ class ATLAS_OT_add_human(AtlasOperatorMixin, bpy.types.Operator):
             self.use_random = s.use_random
             self.seed = s.seed
             self.preset = "" if s.preset in ("", "NONE") else s.preset
+            self.lod = "" if s.lod in ("", "FULL") else s.lod
             self.use_scene_settings = False
         rig = api.create_human(
             context,
             preset=self.preset or None,
             model=self.model_path or None,
             seed=self.seed if self.use_random else None,
+            lod=self.lod or None,
         )
         what = f"seed {self.seed}" if self.use_random else (f"preset '{self.preset}'" if self.preset else "mean body")
         self.report({"INFO"}, f"Added '{rig.name}' ({what})")

@@ -5,11 +5,9 @@ hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_
 import bpy
 
 from .. import character
-from ..bridge import armature_io
-from ..core import Params
 from ..core import rigplan as rp
-from ..core.measure import measure
 from ..log import get_logger, log_once
+from . import artist_panels
 
 log = get_logger(__name__)
 
@@ -78,6 +76,7 @@ class ATLAS_PT_main(_AtlasPanel, bpy.types.Panel):
             box = layout.box()
             box.label(text="Model file changed since this character was built", icon="ERROR")
             box.operator("atlas.rebuild_drivers", icon="FILE_REFRESH")
+        artist_panels.draw_lod_row(layout, rig, model)  # level of detail (issue 14)
         prefs = _prefs()
         if prefs is not None and prefs.show_debug:
             col = layout.column(align=True)
@@ -100,6 +99,7 @@ class ATLAS_PT_create(_AtlasPanel, bpy.types.Panel):
             col.prop(s, "seed")
         else:
             col.prop(s, "preset")
+        col.prop(s, "lod")
         op = col.operator("atlas.add_human", text="Add Human", icon="ADD")
         op.use_scene_settings = True
         rig = character.active_rig(context)
@@ -222,26 +222,7 @@ class ATLAS_PT_measurements(_CharacterPanel, bpy.types.Panel):
         if model is None:
             layout.label(text="Model not available", icon="ERROR")
             return
-        a = rig.atlas
-        try:
-            p = Params(
-                skeleton=armature_io.read_values(a.skeleton), skeletal_attributes=armature_io.read_values(a.attributes)
-            )
-            m = measure(model, p).cm()
-        except Exception as exc:  # noqa: BLE001 - draw code must never raise
-            log_once(log, f"measure:{rig.name}", f"ATLAS: measurements failed for '{rig.name}': {exc}")
-            layout.label(text="Measurements unavailable", icon="ERROR")
-            return
-        col = layout.column(align=True)
-        for key, label in (
-            ("height", "Height"),
-            ("arm_span", "Arm span"),
-            ("leg_length", "Leg length"),
-            ("shoulder_width", "Shoulder width"),
-        ):
-            row = col.row()
-            row.label(text=label)
-            row.label(text=f"{m[key]:.1f} cm")
+        artist_panels.draw_measurements(layout, rig, model)  # targets and solve (issue 14)
 
 
 class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
@@ -287,4 +268,5 @@ PANEL_CLASSES = (
     ATLAS_PT_face,
     ATLAS_PT_measurements,
     ATLAS_PT_pose,
+    *artist_panels.PANEL_CLASSES,
 )

@@ -30,6 +30,7 @@ from bpy.app.handlers import persistent
 from ... import character
 from ...bridge import anim_io
 from ...bridge import corrective_io as cio
+from ...core import lod as core_lod
 from ...core import rigplan as rp
 from ...core.live import LiveCorrectives
 from ...core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
@@ -51,10 +52,11 @@ class _Entry:
         self.live = LiveCorrectives(model, self.names)
         self.model = model
         self.mesh_name = body.data.name
-        self.num_vertices = model.num_vertices
+        self.lod = _lod_of(rig, model)  # None: the full mesh; else offsets are mapped onto the LOD
+        self.num_vertices = model.num_vertices if self.lod is None else self.lod.num_vertices
         self.buf = np.empty(len(self.names) * 16, dtype=np.float32)
-        self.basis = np.empty(model.num_vertices * 3, dtype=np.float32)
-        self.out = np.empty(model.num_vertices * 3, dtype=np.float32)
+        self.basis = np.empty(self.num_vertices * 3, dtype=np.float32)
+        self.out = np.empty(self.num_vertices * 3, dtype=np.float32)
         self.dirty = True  # force a write on the next evaluation
         self.nonzero = True  # the key may hold non-zero offsets
         self.fcurves: tuple | None = None  # (signature, [(bone, kind, index, fcurve)])
@@ -134,7 +136,7 @@ def _entry(rig):
         or len(cio.key_points(kb)) != e.num_vertices
     ):
         model = character.model_for(rig)
-        if model.correctives is None or model.num_vertices != len(cio.key_points(kb)):
+        if model.correctives is None or _expected_vertices(rig, model) != len(cio.key_points(kb)):
             return None
         e = _Entry(rig, body, model)
         if tuple(pb.name for pb in rig.pose.bones) != e.names:
@@ -237,8 +239,30 @@ def _may_write(scene, depsgraph) -> bool:
     return True
 
 
+# ---------------------------------------------------------------------------------------- LODs
+def _lod_of(rig, model):
+    """The :class:`~atlas_addon.core.lod.LodMesh` of the character's body, or None (full mesh)."""
+    name = rig.atlas.lod
+    if not name or name not in model.lod_names:
+        return None
+    return core_lod.lod_mesh(model, name)
+
+
+def _expected_vertices(rig, model) -> int:
+    lod = _lod_of(rig, model)
+    return model.num_vertices if lod is None else lod.num_vertices
+
+
+def _mapped(e: _Entry, delta: np.ndarray | None) -> np.ndarray | None:
+    """Full-resolution offsets (V, 3) -> the body's vertices (the LOD's barycentric map)."""
+    if delta is None or e.lod is None:
+        return delta
+    return e.lod.map(delta)
+
+
 # ---------------------------------------------------------------------------------------- write
 def _write(e: _Entry, key, kb, basis_kb, delta: np.ndarray | None, rig=None) -> None:
+    delta = _mapped(e, delta)
     helper = rig.atlas.corrective_helper if (rig is not None and e.helper_name) else None
     if helper is not None:
         if delta is None:
@@ -536,7 +560,7 @@ def evaluate_now(rig, depsgraph=None) -> np.ndarray | None:
     e.live.update_from_host(e.buf)
     _apply(rig, e, key, kb, basis_kb, None, True)
     if rig.atlas.correctives and not rig.atlas.correctives_baked:
-        return e.live.delta.copy()
+        return _mapped(e, e.live.delta).copy()
     return np.zeros((e.num_vertices, 3))
 
 
