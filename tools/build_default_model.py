@@ -19,6 +19,7 @@ Usage::
     python tools/build_default_model.py                       # full build -> atlas_addon/data/
     python tools/build_default_model.py --wheel /tmp/anny/anny-0.6.2-py3-none-any.whl
     python tools/build_default_model.py --out /tmp/m.npz --train 120   # reduced build
+    python tools/build_default_model.py --hands-only                   # refresh only the hand-pose basis
 
 Correctives: the committed file may later carry a ``correctives`` block (tools/train_correctives.py).
 This script never drops it silently: if ``--out`` already holds correctives, pass
@@ -698,6 +699,53 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
     return path
 
 
+HAND_KEYS_PREFIX = "hand_pca_"
+
+
+def update_hands(out: Path, cfg: BuildConfig, log=print) -> dict:
+    """Recompute only the hand-pose basis blocks of an existing model file ``out`` (in place).
+
+    The hand blocks depend only on the model's skeleton, pose limits and mirror maps, all of which
+    the file already holds, so this gives the same blocks a full build would, without rebuilding
+    (and without re-running the machine-dependent PCAs of the bases). Everything else, including
+    a correctives block, is kept byte for byte; the metadata gains ``hand_pca`` and a provenance note.
+    """
+    arrays = fmt.read_npz(out)
+    meta = fmt.parse_metadata(arrays)
+    arrays.pop("metadata")
+    for k in [k for k in arrays if k.startswith(HAND_KEYS_PREFIX)]:
+        del arrays[k]
+    hands, info = hand_blocks(arrays, meta, cfg)
+    arrays.update(hands)
+    meta["hand_pca"] = info
+    meta.setdefault("provenance", {})["hand_pca"] = {
+        "generator": "tools/build_default_model.py --hands-only",
+        "tool_version": TOOL_VERSION,
+        "date": build_date(),
+    }
+    fmt.write_npz(out, arrays, meta)
+    log(f"[build] {out}: hand basis {info['components']} components per hand ({100 * info['explained_variance']:.1f}%)")
+    return meta
+
+
+def update_provenance_sidecar(out: Path, meta: dict) -> Path | None:
+    """Keep ``<out>.provenance.json`` true after an in-place update: file hash and size, the
+    metadata's provenance and the hand-basis summary."""
+    import hashlib
+
+    side = out.with_suffix(".provenance.json")
+    if not side.is_file():
+        return None
+    prov = json.loads(side.read_text(encoding="utf-8"))
+    prov["sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
+    prov["size_bytes"] = out.stat().st_size
+    prov["provenance"] = meta.get("provenance", prov.get("provenance"))
+    if "hand_pca" in meta:
+        prov["hand_pca"] = meta["hand_pca"]
+    side.write_text(json.dumps(prov, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return side
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -714,7 +762,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep-correctives-from", type=Path, help="copy the correctives block of this model file")
     ap.add_argument("--discard-correctives", action="store_true", help="allow overwriting a file that has correctives")
     ap.add_argument("--no-provenance", action="store_true", help="do not write the .provenance.json next to --out")
+    ap.add_argument(
+        "--hands-only",
+        action="store_true",
+        help="recompute only the hand-pose basis blocks of the existing --out file (no wheel needed)",
+    )
     args = ap.parse_args(argv)
+    if args.hands_only:
+        meta = update_hands(args.out, BuildConfig(seed=args.seed))  # the default seed is the build's
+        if not args.no_provenance:
+            side = update_provenance_sidecar(args.out, meta)
+            if side is not None:
+                print(f"[build] updated {side}")
+        return 0
     wheel = args.wheel or fetch_wheel()
     cfg = BuildConfig(train=args.train, seed=args.seed, num_shape=args.shape)
     arrays, meta, diag = build(wheel, cfg)

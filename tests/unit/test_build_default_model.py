@@ -273,3 +273,36 @@ def test_skeleton_definition():
         assert len(hand) == 19
     lo, hi = SK.pose_limits()
     assert (lo <= hi).all()
+
+
+# ------------------------------------------------------------------------------------------------ hands
+def test_hand_basis_is_what_the_pipeline_makes(committed, tmp_path):
+    """The committed hand_pca blocks are the build's: recomputing them from the committed file's own
+    skeleton (``--hands-only``) gives the same arrays (float tolerance: portable), and nothing else
+    in the file changes."""
+    import shutil
+
+    path = tmp_path / "m.npz"
+    shutil.copy(default_model_path(), path)
+    B.update_hands(path, B.BuildConfig(), log=lambda *a: None)
+    again = fmt.read_npz(path)
+    hand = [k for k in committed if k.startswith("hand_pca_")]
+    assert len(hand) == 6
+    for k in hand:
+        assert again[k].shape == committed[k].shape and again[k].dtype == committed[k].dtype, k
+        np.testing.assert_allclose(again[k], committed[k], rtol=1e-5, atol=1e-6, err_msg=k)
+    for k in committed:
+        if k != "metadata" and not k.startswith("hand_pca_"):
+            assert _same(again[k], committed[k]), k
+
+
+def test_reduced_build_hand_basis(reduced, committed):
+    """The reduced build's hand basis (its own template skeleton) spans the committed one's."""
+    arrays, meta = reduced
+    assert meta["hand_pca"]["components"] == committed["hand_pca_left_components"].shape[0]
+    for side in ("left", "right"):
+        assert np.array_equal(arrays[f"hand_pca_{side}_joints"], committed[f"hand_pca_{side}_joints"])
+        assert np.abs(arrays[f"hand_pca_{side}_mean"] - committed[f"hand_pca_{side}_mean"]).max() < 0.02
+        qa, _ = np.linalg.qr(arrays[f"hand_pca_{side}_components"][:5].astype(np.float64).T)
+        qb, _ = np.linalg.qr(committed[f"hand_pca_{side}_components"].astype(np.float64).T)
+        assert np.linalg.svd(qa.T @ qb, compute_uv=False).min() > 0.98
