@@ -59,10 +59,13 @@ def _context(obj=None):
 
 
 def test_all_panels_in_the_sidebar():
+    parent = {c.bl_idname: getattr(c, "bl_parent_id", "") for c in PANEL_CLASSES}
     for cls in PANEL_CLASSES:
         assert cls.bl_space_type == "VIEW_3D" and cls.bl_region_type == "UI" and cls.bl_category == "ATLAS"
         assert cls.bl_idname.startswith("ATLAS_PT_")
-        assert cls.bl_idname == "ATLAS_PT_main" or cls.bl_parent_id == "ATLAS_PT_main"
+        # top level, a section of it, or a sub-section of a section (Pose > Hands)
+        p = cls.bl_parent_id if cls.bl_idname != "ATLAS_PT_main" else ""
+        assert cls.bl_idname == "ATLAS_PT_main" or p == "ATLAS_PT_main" or parent.get(p) == "ATLAS_PT_main"
 
 
 def test_panels_without_character(test_model_path):
