@@ -10,8 +10,11 @@ model file; default: the built-in body), ``--params FILE.json`` (full parameters
 format; applied on top of the identity), ``--expression NAME=VALUE`` (repeatable),
 ``--pose rest|a|t|demo``, ``--name``, ``--out DIR``,
 ``--resolution PX`` (preview height, default 1024), ``--no-render``, ``--export fbx,glb,usd``
-(plain Blender exporters; see ``export_files``). Prints progress; exits non-zero with a message on
-errors (a bad model file, an unknown preset, ...).
+(plain Blender exporters; see ``export_files``). Artist controls: ``--measure height=180,waist=78``
+(solve the identity to measurement targets in cm; ``--hold girths|all`` keeps the untargeted ones),
+``--hand fist`` / ``--hand left=point,right=relaxed`` (hand presets), ``--lod NAME`` (a level of
+detail of the model for the body mesh). Prints progress; exits non-zero with a message on errors (a
+bad model file, an unknown preset, an unknown measurement, ...).
 """
 
 from __future__ import annotations
@@ -62,12 +65,51 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--resolution", type=int, default=1024, help="preview height in pixels (default 1024)")
     ap.add_argument("--no-render", action="store_true", help="skip the preview render")
     ap.add_argument("--export", default="", help=f"comma-separated formats to export: {', '.join(EXPORT_FORMATS)}")
+    # --- artist controls (issue 14)
+    ap.add_argument(
+        "--measure",
+        default="",
+        metavar="NAME=CM,...",
+        help="solve the identity to measurement targets in cm, e.g. --measure height=180,waist=78",
+    )
+    ap.add_argument(
+        "--hold", choices=("none", "girths", "all"), default="none", help="keep untargeted measurements (--measure)"
+    )
+    ap.add_argument(
+        "--hand",
+        default="",
+        metavar="POSE|SIDE=POSE,...",
+        help="hand presets, e.g. --hand fist or --hand left=point,right=relaxed",
+    )
+    ap.add_argument("--lod", default="", help="level of detail of the body mesh (a LOD name of the model)")
     args = ap.parse_args(_argv(argv))
     args.export = [f.strip().lower() for f in args.export.split(",") if f.strip()]
     bad = [f for f in args.export if f not in EXPORT_FORMATS]
     if bad:
         ap.error(f"unknown export format(s): {', '.join(bad)} (choose from {', '.join(EXPORT_FORMATS)})")
     return args
+
+
+def _hand_args(text: str) -> dict[str, str]:
+    """``"fist"`` -> both hands; ``"left=point,right=relaxed"`` -> per side."""
+    from atlas_addon.core.errors import ParamsError
+    from atlas_addon.core.hands import PRESETS
+
+    out: dict[str, str] = {}
+    for part in (x.strip() for x in text.split(",")):
+        if not part:
+            continue
+        side, sep, name = part.partition("=")
+        if not sep:
+            side, name = "both", part
+        side, name = side.strip().lower(), name.strip().lower()
+        if side not in ("left", "right", "both"):
+            raise ParamsError(f"--hand {part!r}: the side must be left, right or both")
+        if name not in (*PRESETS, "rest", "spread"):
+            raise ParamsError(f"--hand {part!r}: unknown hand pose (presets: {', '.join(PRESETS)})")
+        for s in ("left", "right") if side == "both" else (side,):
+            out[s] = name
+    return out
 
 
 def progress(msg: str) -> None:
@@ -162,7 +204,13 @@ def main(argv: list[str] | None = None) -> int:
         report = builder.BuildReport()
         progress("creating the character")
         rig = api.create_human(
-            bpy.context, preset=args.preset, model=args.model or None, seed=args.random, name=args.name, report=report
+            bpy.context,
+            preset=args.preset,
+            model=args.model or None,
+            seed=args.random,
+            name=args.name,
+            report=report,
+            lod=args.lod or None,
         )
         lap("create_human")
         p = api.get_params(rig)
@@ -187,10 +235,25 @@ def main(argv: list[str] | None = None) -> int:
                 except ValueError:
                     raise ParamsError(f"--expression {item!r}: the value is not a number") from None
             api.set_params(rig, p)
+        solve = None
+        if args.measure:
+            from atlas_addon.core.measure import parse_targets
+
+            targets = parse_targets(args.measure)  # cm -> m; raises ParamsError for unknown names
+            progress(f"solving to {len(targets)} measurement target(s)")
+            solve = api.set_measurements(rig, unit="m", hold=None if args.hold == "none" else args.hold, **targets)
+            for line in solve.lines():
+                progress(f"  {line}")
+            lap("measure")
         if args.pose != "rest":
             p = api.get_params(rig)
             p.pose = api.pose_preset(rig, POSES[args.pose])
             api.set_params(rig, p, transform=False)
+        hands = _hand_args(args.hand)
+        for side, name in hands.items():
+            api.hand_pose(rig, side, name)
+        if hands:
+            progress("hands: " + ", ".join(f"{s} {n}" for s, n in hands.items()))
         p = api.get_params(rig)
         lap("set_params")
         verts = api.evaluated_vertices(rig)
@@ -200,6 +263,9 @@ def main(argv: list[str] | None = None) -> int:
             f"height {m.height * 100:.1f} cm, arm span {m.arm_span * 100:.1f} cm, "
             f"leg length {m.leg_length * 100:.1f} cm, shoulder width {m.shoulder_width * 100:.1f} cm"
         )
+        girths = {k: v for k, v in m.cm().items() if k in ("chest", "waist", "hip")}
+        if girths:
+            progress(", ".join(f"{k} {v:.1f} cm" for k, v in girths.items()))
 
         stem = args.name if args.random is None else f"{args.name}_seed{args.random}"
         files: dict[str, str] = {}
@@ -241,6 +307,24 @@ def main(argv: list[str] | None = None) -> int:
         },
         "identity": {"preset": args.preset, "seed": args.random},
         "pose": args.pose,
+        "hands": hands,
+        "lod": rig.atlas.lod or "full",
+        "body_vertices": len(character.body_of(rig).data.vertices),
+        "measure": None
+        if solve is None
+        else {
+            "all_reached": solve.all_reached,
+            "seconds": round(solve.seconds, 4),
+            "targets_cm": {
+                t.name: {
+                    "target": round(100 * t.target, 2),
+                    "achieved": round(100 * t.achieved, 2),
+                    "shortfall": round(100 * t.shortfall, 2),
+                    "reached": t.reached,
+                }
+                for t in solve.targets.values()
+            },
+        },
         "height_m": m.height,
         "measurements_cm": {k: round(v, 2) for k, v in m.cm().items()},
         "params": p.to_dict(),

@@ -48,7 +48,7 @@ def test_outputs(headless_run, test_model_path):
     summary = json.loads((out / "ATLAS_seed3.json").read_text())
     assert summary["identity"] == {"preset": None, "seed": 3} and summary["pose"] == "demo"
     assert summary["model"]["vertices"] > 0 and summary["rig"]["drivers"] > 0
-    assert set(summary["measurements_cm"]) == {"height", "arm_span", "leg_length", "shoulder_width"}
+    assert {"height", "arm_span", "leg_length", "shoulder_width", "waist", "hip"} <= set(summary["measurements_cm"])
     assert summary["height_m"] == pytest.approx(summary["measurements_cm"]["height"] / 100, abs=1e-3)
     for key in ("import", "register", "create_human", "render", "save_blend", "total"):
         assert key in summary["timings_s"]
@@ -103,6 +103,13 @@ def test_errors_exit_nonzero(tmp_path, test_model_path):
     assert proc.returncode == 2 and "no expression 'frown'" in proc.stdout
     proc = _run(["--export", "obj"], cwd=tmp_path)
     assert proc.returncode != 0 and "unknown export format" in proc.stderr
+    proc = _run(
+        ["--model", test_model_path, "--measure", "height=170,wingspan=3", "--out", str(tmp_path), "--no-render"],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2 and "unknown measurement 'wingspan'" in proc.stdout
+    proc = _run(["--model", test_model_path, "--hand", "fist", "--out", str(tmp_path), "--no-render"], cwd=tmp_path)
+    assert proc.returncode == 2 and "no recognisable" in proc.stdout  # the test model has no fingers
 
 
 def test_blender_style_argv(monkeypatch):
@@ -145,3 +152,23 @@ def test_headless_on_each_model_with_usd(model_path, model, tmp_path):
     skel = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
     joints = [str(j).split("/")[-1] for j in skel.GetJointsAttr().Get()]
     assert sorted(joints) == sorted(model.joint_names)
+
+
+def test_headless_artist_controls(model_path, model, tmp_path):
+    """--measure / --hand / --lod: the JSON reports the solve, the hands and the LOD; the .blend has them."""
+    args = ["--model", model_path, "--preset", model.preset_names[0], "--no-render", "--out", str(tmp_path)]
+    args += ["--measure", "height=178,waist=76", "--lod", model.lod_names[-1]]
+    has_hands = any("thumb" in n for n in model.joint_names)
+    if has_hands:
+        args += ["--hand", "left=point,right=fist"]
+    proc = _run(args, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "solving to 2 measurement target(s)" in proc.stdout
+    summary = json.loads((tmp_path / "ATLAS.json").read_text())
+    m = summary["measure"]
+    assert m["all_reached"] and set(m["targets_cm"]) == {"height", "waist"}
+    assert abs(summary["measurements_cm"]["height"] - 178) < 0.5 and abs(summary["measurements_cm"]["waist"] - 76) < 0.5
+    assert (
+        summary["lod"] == model.lod_names[-1] and summary["body_vertices"] == model.lod(model.lod_names[-1])[1].shape[0]
+    )
+    assert summary["hands"] == ({"left": "point", "right": "fist"} if has_hands else {})
