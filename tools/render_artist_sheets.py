@@ -84,7 +84,7 @@ def add_loops(name: str, loops, location, loop_mats: dict, radius: float = 0.003
     for lp in loops:
         pts = lp.tape
         centre = pts.mean(axis=0)
-        pts = centre + (pts - centre) * 1.004  # just outside the skin so the beams show
+        pts = centre + (pts - centre) * 1.012  # just outside the skin so the beams show
         for a, b in zip(pts, np.roll(pts, -1, axis=0)):
             v, q = _box(a, b, radius)
             quads.append(q + sum(len(x) for x in verts))
@@ -93,13 +93,37 @@ def add_loops(name: str, loops, location, loop_mats: dict, radius: float = 0.003
     _mesh(name, np.concatenate(verts), np.concatenate(quads), np.array(idx), [loop_mats[n] for n in names], location)
 
 
+def _tilted_camera(scene, x0: float, x1: float, z0: float, z1: float, tilt_deg: float):
+    """Orthographic camera looking along +Y, tilted down by ``tilt_deg`` so horizontal loops show
+    as ellipses; frames [x0, x1] x [z0, z1] at y = 0."""
+    import bpy
+
+    cam = bpy.data.cameras.new("cam")
+    cam.type = "ORTHO"
+    w, h = x1 - x0, (z1 - z0) * math.cos(math.radians(tilt_deg))
+    aspect = scene.render.resolution_x / scene.render.resolution_y
+    cam.ortho_scale = max(w, h * aspect)
+    ob = bpy.data.objects.new("cam", cam)
+    t = math.radians(tilt_deg)
+    d = 30.0
+    cz = (z0 + z1) / 2
+    ob.location = ((x0 + x1) / 2, -d * math.cos(t), cz + d * math.sin(t))
+    ob.rotation_euler = (math.pi / 2 - t, 0.0, 0.0)
+    cam.clip_end = 100.0
+    scene.collection.objects.link(ob)
+    scene.camera = ob
+
+
 def loops_sheet(model: Model, out: Path, scale: float) -> None:
+    import bpy
+
     measurer = measurer_for(model)
     items = [n for n in ("average_female", "average_male", "curvy_female", "heavy_male") if n in model.presets]
-    dx = 1.05
-    top, bottom = 2.0, -0.8
-    cols = 2 * len(items)
-    width = cols * dx
+    dx = 1.2
+    top, bottom = 1.95, -1.05
+    views = (-0.35, math.pi / 2)  # three-quarter front, side
+    cols = len(views) * len(items)
+    width = cols * dx + 0.2
     scene = setup_scene(int(3000 * scale), int(3000 * scale * (top - bottom) / width))
     ms = mats()
     lab = material("label", LABEL)
@@ -109,20 +133,21 @@ def loops_sheet(model: Model, out: Path, scale: float) -> None:
         v = model.forward(p, correctives=False).vertices
         loops = measurer.loops(p)
         d = measurer.measure(p).cm()
-        for k, rot in enumerate((0.0, math.pi / 2)):
-            x = (2 * i + k) * dx
+        for k, rot in enumerate(views):
+            x = (len(views) * i + k) * dx
             add_body(f"{name}{k}", model, v, (x, 0.0, 0.0), rotation_z=rot, mats=ms)
-            if rot:
-                import bpy
-
-                add_loops(f"loops{name}{k}", loops, (x, 0.0, 0.0), loop_mats)
-                bpy.context.scene.objects[f"loops{name}{k}"].rotation_euler = (0.0, 0.0, rot)
-            else:
-                add_loops(f"loops{name}{k}", loops, (x, 0.0, 0.0), loop_mats)
-        text = name.replace("_", " ") + "\n" + f"height {d['height']:.1f}  inseam {d['inseam']:.1f}\n"
+            add_loops(f"loops{name}{k}", loops, (x, 0.0, 0.0), loop_mats, radius=0.0045)
+            bpy.context.scene.objects[f"loops{name}{k}"].rotation_euler = (0.0, 0.0, rot)
+        text = name.replace("_", " ") + "\n" + f"height {d['height']:.1f}   inseam {d['inseam']:.1f}\n"
         text += "\n".join(f"{measure_label(g).lower()} {d[g]:.1f}" for g in LOOP_COLOURS if g in d)
-        add_label(text, ((2 * i + 0.5) * dx, -0.6, -0.05), 0.055, lab)
-    add_camera(scene, -dx / 2, width - dx / 2, bottom, top)
+        add_label(text, ((len(views) * i + 0.5) * dx, -0.6, -0.1), 0.05, lab)
+    # colour key along the bottom
+    for k, (g, _c) in enumerate(LOOP_COLOURS.items()):
+        x = 0.1 + k * (width - 0.4) / len(LOOP_COLOURS)
+        v, q = _box(np.array([x - 0.12, 0.0, -0.93]), np.array([x + 0.02, 0.0, -0.93]), 0.012)
+        _mesh(f"key_{g}", v, q, np.zeros(q.shape[0], dtype=np.int32), [loop_mats[g]], (0.0, -0.7, 0.0))
+        add_label(measure_label(g).lower(), (x + 0.06, -0.7, -0.905), 0.05, lab).data.align_x = "LEFT"
+    _tilted_camera(scene, -dx / 2, width - dx / 2, bottom, top, 10.0)
     render(scene, out)
 
 

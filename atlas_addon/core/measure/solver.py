@@ -334,12 +334,13 @@ def _stage(
         at_hi = (x >= hi - 1e-12) & (g < 0)
         fixed = at_lo | at_hi
         step_ok = False
-        for _ in range(8):
+        for attempt in range(8):
             dx = _bounded_step(H, g, x, lo, hi, fixed, mu)
             xn = np.clip(x + dx, lo, hi)
             zn = z.copy()
             zn[free] = xn
-            evn, rn = evaluate(zn, False)
+            # the first try usually succeeds: evaluating its Jacobian right away saves a pass
+            evn, rn = evaluate(zn, attempt == 0)
             cn = cost(rn, xn)
             if cn <= c:
                 step_ok = True
@@ -358,7 +359,7 @@ def _stage(
         close = resid.max(initial=0.0) < 0.2 * TOLERANCE
         if rel < 1e-4 or (close and rel < 1e-2):
             break
-        ev, r = evaluate(z, True)
+        ev, r = (evn, rn) if evn.jacobian is not None else evaluate(z, True)
     return z, it, blocked
 
 
