@@ -46,6 +46,7 @@ if str(REPO) not in sys.path:
 from atlas_addon.core import model_format as fmt  # noqa: E402
 from atlas_addon.core.frames import local_from_world  # noqa: E402
 from tools.mh import assets as AS  # noqa: E402
+from tools.mh import equivalence as EQ  # noqa: E402
 from tools.mh import fitting as FT  # noqa: E402
 from tools.mh import macros as MC  # noqa: E402
 from tools.mh import skeleton as SK  # noqa: E402
@@ -656,9 +657,13 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
         encoding="utf-8",
     )
 
+    written = fmt.read_npz(out)
     prov = {
         "file": out.name,
+        # the bytes of this file: reproduced by a rebuild on the same machine and numpy only
         "sha256": hashlib.sha256(out.read_bytes()).hexdigest(),
+        # integer/string arrays + metadata (no date, no floats): reproduced by a correct rebuild on any CPU
+        "exact_content_sha256": EQ.exact_content_sha256(written, fmt.parse_metadata(written)),
         "size_bytes": out.stat().st_size,
         "license": meta["license"],
         "credits": meta["credits"],
@@ -670,7 +675,11 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
                 "Keypoint regressors and LOD topologies derive from Apache-2.0 files of the anny package "
                 "(c) 2025 NAVER Corp.; see atlas_default.LICENSE-Apache-2.0.txt and the repository NOTICE."
             ),
-            "Rebuild: python tools/build_default_model.py (see docs/default_model.md).",
+            (
+                "Rebuild: python tools/build_default_model.py (see docs/default_model.md). sha256 identifies these "
+                "bytes (same machine only); exact_content_sha256 the integer/string arrays and metadata any correct "
+                "rebuild reproduces; floats are compared with tolerances (python -m tools.mh.equivalence REBUILT)."
+            ),
         ],
     }
     path = out.with_suffix(".provenance.json")

@@ -30,6 +30,7 @@ from tools.correctives.pipeline import train_correctives, with_correctives
 from tools.correctives.reference import ReferenceSettings
 from tools.correctives.report import compute_metrics, format_metrics
 from tools.correctives.training import TrainSettings
+from tools.mh.equivalence import exact_content_sha256
 
 
 def summary_metrics(m: dict) -> dict:
@@ -62,6 +63,8 @@ def update_provenance_sidecar(out: Path, meta: dict) -> None:
         return
     prov = json.loads(side.read_text(encoding="utf-8"))
     prov["sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
+    written = fmt.read_npz(out)  # the corrective block is not part of the exact content, but keep it true anyway
+    prov["exact_content_sha256"] = exact_content_sha256(written, fmt.parse_metadata(written))
     prov["size_bytes"] = out.stat().st_size
     c = meta.get("correctives", {})
     prov["correctives"] = {

@@ -304,18 +304,49 @@ class Model:
         return out
 
     def sample_params(self, seed: int | None = None, temperature: float = 1.0) -> Params:
-        """Draw a random identity (skeleton + shape latents) from the model's joint Gaussian prior."""
+        """Draw a random identity (skeleton + shape latents) from the model's joint Gaussian prior.
+
+        ``z = mean + temperature · L n`` with ``n = default_rng(seed).standard_normal(K + S)`` and ``L`` the
+        Cholesky factor of the prior covariance (:meth:`prior_factor`). Portable: the same seed gives the same
+        body on every CPU (to ~1e-12 in the latents). An eigen- or SVD-based factor (what
+        ``Generator.multivariate_normal`` uses) is not: each eigenvector's sign is arbitrary and BLAS kernels
+        resolve it differently, so the same seed gave different bodies on different machines.
+        """
         rng = np.random.default_rng(seed)
         K, S = self.num_skeleton, self.num_shape
-        if "prior_mean" in self.arrays:
-            mean = np.asarray(self.arrays["prior_mean"], dtype=np.float64)
-            cov = np.asarray(self.arrays["prior_covariance"], dtype=np.float64)
-            w, v = np.linalg.eigh(cov)
-            chol = v * np.sqrt(np.clip(w, 0.0, None))
-            z = mean + temperature * (chol @ rng.standard_normal(K + S))
+        n = rng.standard_normal(K + S)
+        factor = self.prior_factor()
+        if factor is None:
+            z = temperature * n
         else:
-            z = temperature * rng.standard_normal(K + S)
+            z = np.asarray(self.arrays["prior_mean"], dtype=np.float64) + temperature * (factor @ n)
         return Params(skeleton=z[:K], shape=z[K:])
+
+    def prior_factor(self) -> np.ndarray | None:
+        """Lower-triangular L with ``L Lᵀ = prior_covariance`` (None when the model has no prior block).
+
+        The Cholesky factor is unique for a positive-definite covariance, so it leaves no sign or rotation for a
+        BLAS kernel to choose. A covariance that is only positive semi-definite (a latent that never varies, or
+        rounding of an exactly singular matrix) has no Cholesky factor; it is factored after adding the smallest
+        ``jitter = 1e-12 · mean(diag) · 10^k`` (k = 0..6) that succeeds — still unique, and a change of the
+        covariance far below its sampling noise. A matrix that needs more is not a covariance: ModelFormatError.
+        """
+        cached = getattr(self, "_prior_factor_cache", None)
+        if cached is not None or "prior_covariance" not in self.arrays:
+            return cached
+        cov = np.asarray(self.arrays["prior_covariance"], dtype=np.float64)
+        cov = 0.5 * (cov + cov.T)
+        base = float(np.mean(np.abs(np.diag(cov)))) or 1.0
+        for k in range(-1, 7):
+            jitter = 0.0 if k < 0 else 1e-12 * base * 10.0**k
+            try:
+                factor = np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0]))
+            except np.linalg.LinAlgError:
+                continue
+            if np.isfinite(factor).all():
+                self._prior_factor_cache = factor
+                return factor
+        raise ModelFormatError("prior_covariance", "is not positive semi-definite (no Cholesky factor)")
 
     # ------------------------------------------------------------------ evaluation
     def skeletal_attributes(self, params: Params) -> np.ndarray:

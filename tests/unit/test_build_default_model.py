@@ -1,16 +1,23 @@
 """The default-body build pipeline (tools/build_default_model.py, tools/mh/*).
 
-What the rebuild test proves
-----------------------------
-* ``test_build_is_deterministic``: two builds from the same wheel and settings give byte-identical
-  arrays (metadata differs only in the build date).
+What the rebuild tests prove (byte identity is a same-machine property only; across CPUs numpy's
+BLAS rounds differently, so a rebuild is compared with the committed file by the rules of
+``tools.mh.equivalence``: integer/string arrays and metadata exactly, floats within tolerances derived
+from their scale, eigen-bases up to sign/subspace, and the forward pass)
+----------------------------------------------------------------------------------------------------
+* ``test_build_is_deterministic``: two builds in one process give byte-identical arrays (metadata
+  differs only in the build date).
 * ``test_reduced_rebuild_matches_committed``: a reduced build (the first 120 of the committed build's
-  1,000 training bodies) reproduces every sample-independent array of the committed file byte for byte
-  (mesh, polygons, UVs, skin weights, expressions, keypoints, LODs, mirror maps, joint tree, attribute
-  tables, pose limits); the sample-dependent arrays (template, rest skeleton, bases) agree within the
-  sampling noise of 120 vs 1,000 bodies and the reduced PCA spans the committed bases' leading subspace.
-* ``test_full_rebuild_byte_identical`` (opt-in, ``ATLAS_FULL_REBUILD=1``, ~1-2 min): the full build
-  reproduces the committed file's arrays exactly, except ``corrective_*`` (trained later by another tool).
+  1,000 training bodies) reproduces every sample-independent array of the committed file (integer arrays
+  exactly, float arrays to 2 float32 ulps of their scale); the sample-dependent arrays (template, rest
+  skeleton, bases) agree within the sampling noise of 120 vs 1,000 bodies and the reduced PCA spans the
+  committed bases' leading subspace.
+* ``test_full_rebuild_matches_committed`` (``ATLAS_FULL_REBUILD=1``, on in ``scripts/test.sh``, ~1-2 min):
+  the full build is equivalent to the committed file: every array by its rule, the metadata, the forward
+  pass on random parameters and presets to 1e-6 m (vertices, joints, keypoints, correctives on; plus the
+  float16 ulps of the shape basis where shape latents are set), and the provenance's
+  ``exact_content_sha256``. ``corrective_*`` is trained later by another tool and taken from the committed
+  file for the forward comparison.
 
 All of these need the anny wheel (env ATLAS_ANNY_WHEEL, .cache/anny, /tmp/anny or pip download).
 """
@@ -26,6 +33,7 @@ import tools.build_default_model as B
 from atlas_addon.core import Params, load_model
 from atlas_addon.core import model_format as fmt
 from atlas_addon.core.model import default_model_path
+from tools.mh import equivalence as EQ
 from tools.mh import evaluation as EV
 from tools.mh import fitting as FT
 from tools.mh import macros as MC
@@ -157,8 +165,9 @@ def test_lbs_inversion_is_exact():
 def test_reduced_rebuild_matches_committed(reduced, committed):
     arrays, meta = reduced
     assert set(arrays) == {k for k in committed if k != "metadata" and not k.startswith("corrective_")}
-    for k in SAMPLE_INDEPENDENT + tuple(k for k in arrays if k.startswith("lod_")):
-        assert _same(arrays[k], committed[k]), k
+    keys = list(SAMPLE_INDEPENDENT) + [k for k in arrays if k.startswith("lod_")]
+    bad = [str(r) for r in EQ.compare_arrays(arrays, committed, keys) if not r.ok]
+    assert not bad, "\n".join(bad)
     # sample-dependent parts: 120 vs 1,000 bodies of the same random sequence; the mean of 120 bodies
     # is off by sigma/sqrt(120) ~ 1.3 cm in height, so centimetre tolerances are the sampling noise
     assert np.abs(arrays["template"] - committed["template"]).max() < 0.04
@@ -198,7 +207,9 @@ def test_build_is_deterministic(reduced, wheel_path):
 
 @pytest.mark.slow
 @pytest.mark.skipif(os.environ.get("ATLAS_FULL_REBUILD") != "1", reason="set ATLAS_FULL_REBUILD=1 (~1-2 min)")
-def test_full_rebuild_byte_identical(wheel_path, committed):
+def test_full_rebuild_matches_committed(wheel_path, committed):
+    import json
+
     meta_c = fmt.parse_metadata(committed)
     s = meta_c["provenance"]["settings"]
     cfg = B.BuildConfig(
@@ -209,11 +220,15 @@ def test_full_rebuild_byte_identical(wheel_path, committed):
         ridge=s["ridge"],
         template_iterations=s["template_iterations"],
     )
-    arrays, _meta, _ = B.build(wheel_path, cfg, log=lambda *a: None)
-    for k in committed:
-        if k == "metadata" or k.startswith("corrective_"):
-            continue
-        assert _same(arrays[k], committed[k]), k
+    arrays, meta, _ = B.build(wheel_path, cfg, log=lambda *a: None)
+    rows = EQ.compare_arrays(arrays, committed)
+    rows.append(EQ.compare_metadata(meta, meta_c))
+    rows += EQ.compare_forward(arrays, committed)
+    bad = [str(r) for r in rows if not r.ok]
+    assert not bad, "\n".join(bad)
+    # the portable provenance hash: reproduced by this rebuild, recorded next to the committed file
+    side = json.loads(default_model_path().with_suffix(".provenance.json").read_text())
+    assert EQ.exact_content_sha256(arrays, meta) == side["exact_content_sha256"]
 
 
 # ------------------------------------------------------------------------------------------------ writing

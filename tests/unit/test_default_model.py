@@ -22,6 +22,9 @@ from tools.mh import skeleton as SK
 
 REPO = Path(__file__).resolve().parents[2]
 MIRROR_X = np.array([-1.0, 1.0, 1.0])
+# Model.sample_params(0) of the committed body, latents [skeleton 0, 15, shape 0, 24, 47] (any CPU)
+SEED0_INDEX = [0, 15, 16, 40, 63]
+SEED0_LATENTS = [0.1257302210933933, -0.7322673547011165, 0.201688147266004, -0.726602032296715, -0.7046761290259943]
 ARKIT = {
     "browDownLeft",
     "browDownRight",
@@ -304,12 +307,57 @@ def test_first_skeletal_component_spans_adult_heights(model):
     assert 1.38 <= hs[0] <= 1.52 and 1.95 <= hs[1] <= 2.12, hs
 
 
-def test_prior_samples_stay_in_human_ranges(model):
-    meas = EV.rest_measurements(model, [model.sample_params(seed=s) for s in range(1000)])
+@pytest.fixture(scope="module")
+def prior_measurements(model):
+    return EV.rest_measurements(model, [model.sample_params(seed=s) for s in range(1000)])
+
+
+def test_prior_samples_are_like_their_population(prior_measurements):
+    """1,000 seeds against the MakeHuman population the prior was fitted to (EV.POPULATION_MOMENTS).
+
+    Thresholds from the data with margins: the sample means are within 0.11 population sd of the population
+    means (limit 0.25, ~8 standard errors of a 1,000-sample mean); the sample sd is 0.82-1.22 of the
+    population's (hip width narrower, foot length wider: the 16-component Gaussian does not carry every
+    attribute's spread; limit 0.72-1.35, the measured extremes +-0.1); every sample lies within 4.1 population
+    sd of the mean (limit 5; 20,000 seeds reach 5.8 in foot length and 5.4 in height, see docs/default_model.md).
+    """
+    for k, (mu, sd) in EV.POPULATION_MOMENTS.items():
+        v = prior_measurements[k]
+        assert abs(v.mean() - mu) <= 0.25 * sd, (k, v.mean(), mu, sd)
+        assert 0.72 <= v.std() / sd <= 1.35, (k, v.std(), sd)
+        z = (v - mu) / sd
+        assert np.abs(z).max() <= 5.0, (k, int(np.argmax(np.abs(z))), z.min(), z.max())
+
+
+def test_prior_samples_stay_in_human_ranges(prior_measurements):
+    """Feet on the ground for every sample; the other human ranges hold for the bulk, not the tails.
+
+    The prior is a Gaussian fitted to a population whose heights spread with sd 0.147 m (wider than real
+    adults), so its tails are short and tall: seed 755 is 1.18 m, 0.1 % of samples are below 1.31 m. Measured:
+    3 of 1,000 samples (60 of 20,000) leave some range, MakeHuman's own held-out bodies 0.2 %; limit 6.
+    """
+    z = prior_measurements["z_min"]
+    lo, hi = EV.HUMAN_RANGES["z_min"]
+    assert lo <= z.min() and z.max() <= hi, (z.min(), z.max())
+    outside = np.zeros(z.size, dtype=bool)
     for k, (lo, hi) in EV.HUMAN_RANGES.items():
-        v = meas[k]
-        assert lo <= v.min() and v.max() <= hi, (k, v.min(), v.max())
-    assert meas["height"].std() > 0.08  # and they do vary
+        outside |= (prior_measurements[k] < lo) | (prior_measurements[k] > hi)
+    assert outside.sum() <= 6, np.nonzero(outside)[0]
+    assert prior_measurements["height"].std() > 0.08  # and they do vary
+
+
+def test_sample_params_is_portable(model):
+    """The same seed gives the same body on every CPU: the Cholesky factor is unique, an eigenvector basis is
+    not (its signs depend on the BLAS kernel). Pinned latents of seed 0 (any CPU, to 1e-9) and the factor."""
+    L = model.prior_factor()
+    cov = model.arrays["prior_covariance"]
+    assert np.allclose(L, np.tril(L)) and (np.diag(L) > 0).all()
+    assert np.abs(L @ L.T - cov).max() < 1e-12
+    p = model.sample_params(0)
+    z = np.concatenate([p.skeleton, p.shape])
+    n = np.random.default_rng(0).standard_normal(z.size)
+    assert np.abs(z - (model.arrays["prior_mean"] + L @ n)).max() < 1e-12
+    np.testing.assert_allclose(z[SEED0_INDEX], SEED0_LATENTS, atol=1e-9)
 
 
 def test_prior_block(model):

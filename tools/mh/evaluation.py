@@ -172,11 +172,12 @@ def true_measurements(X: np.ndarray, P: np.ndarray) -> dict[str, np.ndarray]:
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
 
-# Plausible adult human ranges the prior samples must stay in, for the measurements above (joint
-# centres as the model defines them). Ratios: segment length / stature around the MakeHuman means,
-# about +-5 population standard deviations (anthropometric CVs of 3-5 %; MakeHuman's own adult
-# bodies span nearly the same intervals, see the report). Height: adults including rare very short
-# and very tall people (the issue asks the first skeletal component to span ~1.45-2.05 m at +-2 sigma).
+# Plausible adult human ranges for the measurements above (joint centres as the model defines them).
+# Ratios: segment length / stature around the MakeHuman means, about +-5 population standard deviations
+# (anthropometric CVs of 3-5 %). Height: adults including rare very short and very tall people (the issue
+# asks the first skeletal component to span ~1.45-2.05 m at +-2 sigma). Neither the prior nor the MakeHuman
+# population it was fitted to stays inside them entirely: ~0.3 % of prior samples and ~0.2 % of MakeHuman's own
+# held-out bodies leave at least one range (docs/default_model.md); the tests bound that fraction.
 HUMAN_RANGES = {
     "height": (1.30, 2.25),  # m
     "shoulder_width": (0.24, 0.52),  # m, between the shoulder joint centres
@@ -187,6 +188,21 @@ HUMAN_RANGES = {
     "hand_ratio": (0.085, 0.135),  # wrist to middle fingertip / height
     "foot_ratio": (0.09, 0.15),  # subtalar joint to big-toe tip / height
     "z_min": (-0.02, 0.02),  # m, lowest sole point: feet stay on the ground
+}
+
+# Mean and standard deviation of the measurements over 2,000 held-out MakeHuman bodies (the population the
+# prior was fitted to; ``evaluation_macros(2000, seed)``, printed by ``tools/report_default_model.py --eval
+# 2000``). The prior's samples are compared with these (tests/unit/test_default_model.py). z_min has no
+# spread there (every generated body stands exactly on the ground), so it is not in this table.
+POPULATION_MOMENTS = {
+    "height": (1.7069, 0.1466),
+    "shoulder_width": (0.3549, 0.0345),
+    "hip_width": (0.2109, 0.0161),
+    "arm_ratio": (0.2852, 0.0174),
+    "leg_ratio": (0.4853, 0.0180),
+    "head_ratio": (0.1217, 0.0074),
+    "hand_ratio": (0.1091, 0.0065),
+    "foot_ratio": (0.1201, 0.0065),
 }
 
 
