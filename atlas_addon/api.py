@@ -150,10 +150,15 @@ def get_params(armature) -> Params:
 def set_params(armature, params: Params | dict, pose: bool = True, transform: bool = True) -> None:
     """Write all parameter fields (shape, expression, skeleton, attributes onto ``Object.atlas``;
     pose onto the pose bones; global rotation/translation onto the armature object).
-    Shorter vectors are zero padded (``Params`` semantics)."""
-    if isinstance(params, dict):
-        params = Params.from_dict(params)
-    character.set_params(_rig(armature), params, pose=pose, transform=transform)
+    Shorter vectors are zero padded (``Params`` semantics).
+
+    Every field is checked before anything is written (``Params.coerce`` + ``resolved``: types, sizes,
+    finiteness; ``ParamsError`` naming the field), so a failing call leaves the character exactly as it was:
+    one NaN written to a pose bone would make every evaluated vertex NaN."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    p = Params.coerce(params).resolved(model)  # None, strings, NaN, wrong sizes: ParamsError, nothing written
+    character.set_params(rig, p, model, pose=pose, transform=transform)
 
 
 def reset_params(armature, groups=("shape", "expression", "skeleton", "attributes", "pose")) -> None:

@@ -81,4 +81,14 @@ class MetadataError(ModelFormatError):
 
 
 class ParamsError(AtlasError):
-    """A :class:`~atlas_addon.core.params.Params` value does not fit the model."""
+    """A :class:`~atlas_addon.core.params.Params` value is malformed or does not fit the model.
+
+    Attributes
+    ----------
+    field : str or None
+        The parameter field that is wrong (``"pose"``, ``"shape"``, ...), when one is to blame.
+    """
+
+    def __init__(self, message: str, field: str | None = None):
+        self.field = field
+        super().__init__(message)

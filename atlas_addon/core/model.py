@@ -16,7 +16,7 @@ import numpy as np
 
 from . import model_format as fmt
 from .correctives import CorrectiveNetwork
-from .errors import AtlasModelError, DefaultModelMissingError, ModelFormatError
+from .errors import AtlasModelError, DefaultModelMissingError, ModelFormatError, ParamsError
 from .kinematics import SkeletonState, depth_levels, forward_kinematics
 from .params import Params
 from .rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix
@@ -281,7 +281,7 @@ class Model:
             raise KeyError(f"model has no hand_pca_{side} block")
         joints, mean, comps = block
         c = np.asarray(coefficients, dtype=np.float64)
-        out = params.resolved(self)
+        out = Params.coerce(params).resolved(self)
         out.pose[joints] = (mean + c @ comps[: c.size]).reshape(-1, 3)
         return out
 
@@ -349,9 +349,13 @@ class Model:
         raise ModelFormatError("prior_covariance", "is not positive semi-definite (no Cholesky factor)")
 
     # ------------------------------------------------------------------ evaluation
-    def skeletal_attributes(self, params: Params) -> np.ndarray:
+    # The public methods take Params or a dict and check it (Params.resolved); the ``_..._of`` versions take
+    # parameters this model has just resolved, so Model.forward checks its input once, not four times.
+    def skeletal_attributes(self, params: Params | dict) -> np.ndarray:
         """ℓ = ℓ̄ + Σ β^k_n K_n + ℓ_direct, shape (A,)."""
-        p = params.resolved(self)
+        return self._attributes_of(Params.coerce(params).resolved(self))
+
+    def _attributes_of(self, p: Params) -> np.ndarray:
         return self.skeleton_mean + p.skeleton @ self.skeleton_basis + p.skeletal_attributes
 
     def local_skeleton(self, attributes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -359,10 +363,12 @@ class Model:
         ell = np.asarray(attributes, dtype=np.float64)
         return (self.attribute_translation @ ell).reshape(-1, 3), self.attribute_scale @ ell
 
-    def skeleton(self, params: Params, attributes: np.ndarray | None = None) -> SkeletonState:
+    def skeleton(self, params: Params | dict, attributes: np.ndarray | None = None) -> SkeletonState:
         """Posed world skeleton (including the global transform)."""
-        p = params.resolved(self)
-        ell = self.skeletal_attributes(p) if attributes is None else attributes
+        return self._skeleton_of(Params.coerce(params).resolved(self), attributes)
+
+    def _skeleton_of(self, p: Params, attributes: np.ndarray | None = None) -> SkeletonState:
+        ell = self._attributes_of(p) if attributes is None else attributes
         dt, log2s = self.local_skeleton(ell)
         rot = self.prerotation_matrices @ euler_xyz_to_matrix(p.pose)
         return forward_kinematics(
@@ -375,9 +381,11 @@ class Model:
             levels=self._levels,
         )
 
-    def rest_surface(self, params: Params, correctives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    def rest_surface(self, params: Params | dict, correctives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """X̃ (V, 3) float32 in the template frame, and the corrective offsets (or None)."""
-        p = params.resolved(self)
+        return self._rest_surface_of(Params.coerce(params).resolved(self), correctives)
+
+    def _rest_surface_of(self, p: Params, correctives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         x = self.template.copy()
         if self.num_shape and p.shape.any():
             nz = np.nonzero(p.shape)[0]
@@ -403,13 +411,26 @@ class Model:
         gathered = np.take(np.asarray(vertices, dtype=np.float32), self._kp_vertex_cols, axis=0)
         return (self._kp_vertex_weights @ gathered).astype(np.float64) + self._kp_joint_weights @ joint_positions
 
-    def forward(self, params: Params | None = None, correctives: bool = True) -> Output:
-        """Evaluate the posed, shaped body. ``correctives=False`` skips the pose correctives."""
-        p = (params or Params()).resolved(self)
-        ell = self.skeletal_attributes(p)
-        state = self.skeleton(p, ell)
-        rest, delta = self.rest_surface(p, correctives)
+    def forward(self, params: Params | dict | None = None, correctives: bool = True) -> Output:
+        """Evaluate the posed, shaped body. ``correctives=False`` skips the pose correctives.
+
+        ``params``: :class:`Params`, a dict of its fields, or None (zeros); anything malformed or non-finite
+        raises :class:`ParamsError` naming the field. Inside the documented ranges (``params.RANGES``) the
+        result is finite for every combination; a finite value far outside them that overflows raises
+        ParamsError instead of returning a NaN/inf body.
+        """
+        p = Params.coerce(params, allow_none=True).resolved(self)
+        ell = self._attributes_of(p)
+        state = self._skeleton_of(p, ell)
+        rest, delta = self._rest_surface_of(p, correctives)
         verts = self.skin(rest, state)
+        if not (np.isfinite(verts).all() and np.isfinite(state.matrices).all()):
+            outside = p.outside_ranges()
+            raise ParamsError(
+                "these parameters give a non-finite body: "
+                + ("; ".join(outside) if outside else "no value is outside the documented ranges (a model defect)"),
+                outside[0].split(" ")[0] if outside else None,
+            )
         return Output(
             vertices=verts,
             joint_matrices=state.matrices,
@@ -427,13 +448,13 @@ class Model:
             "nij,nj->ni", state.rotations[p], self.end_site_offsets
         )
 
-    def rest_joint_matrices_for(self, params: Params) -> np.ndarray:
+    def rest_joint_matrices_for(self, params: Params | dict) -> np.ndarray:
         """World matrices of the shaped skeleton with zero pose and no global transform."""
-        p = params.resolved(self)
+        p = Params.coerce(params).resolved(self)
         p.pose[:] = 0.0
         p.global_rotation[:] = 0.0
         p.global_translation[:] = 0.0
-        return self.skeleton(p).matrices
+        return self._skeleton_of(p).matrices
 
     def __repr__(self) -> str:
         return (

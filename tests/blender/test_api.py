@@ -127,3 +127,90 @@ def test_create_from_edit_and_pose_mode(test_model_path):
     rig2 = api.create_human(bpy.context, model=test_model_path)
     assert rig2 != rig and len(rig2.data.bones) == len(rig.data.bones)
     assert bpy.context.view_layer.objects.active == rig2
+
+
+def _snapshot(rig):
+    """Everything set_params may touch: parameter properties, pose bones, the object, shape keys, the mesh."""
+    a = rig.atlas
+    keys = a.body.data.shape_keys.key_blocks
+    return {
+        "params": [[it.value for it in c] for c in (a.shape, a.expression, a.skeleton, a.attributes)],
+        "bones": [
+            (
+                pb.name,
+                pb.rotation_mode,
+                tuple(pb.rotation_euler),
+                tuple(pb.rotation_quaternion),
+                tuple(pb.rotation_axis_angle),
+                tuple(pb.location),
+                tuple(pb.scale),
+            )
+            for pb in rig.pose.bones
+        ],
+        "object": (
+            rig.rotation_mode,
+            tuple(rig.rotation_euler),
+            tuple(rig.rotation_quaternion),
+            tuple(rig.location),
+            tuple(rig.scale),
+        ),
+        "atlas": (a.preset, a.seed, a.correctives, a.model_path),
+        "keys": [(kb.name, kb.value, kb.mute) for kb in keys],
+    }
+
+
+def _bad_inputs(model, good):
+    nan, inf = float("nan"), float("inf")
+    J = model.num_joints
+
+    def edited(edit):
+        p = good.copy()
+        edit(p)
+        return p
+
+    yield "NaN pose", edited(lambda p: p.pose.__setitem__((5, 1), nan))
+    yield "inf on joint 0", edited(lambda p: p.pose.__setitem__(0, inf))
+    yield "NaN translation", edited(lambda p: p.global_translation.__setitem__(2, nan))
+    yield "NaN rotation", edited(lambda p: p.global_rotation.__setitem__(0, nan))
+    yield "NaN shape", edited(lambda p: p.shape.__setitem__(0, nan))
+    yield "NaN skeleton", edited(lambda p: p.skeleton.__setitem__(0, nan))
+    yield "inf attribute", edited(lambda p: p.skeletal_attributes.__setitem__(-1, -inf))
+    yield "NaN expression", edited(lambda p: p.expression.__setitem__(0, nan))
+    yield "string field", edited(lambda p: setattr(p, "shape", "abc"))
+    yield "pose too long", edited(lambda p: setattr(p, "pose", np.zeros((J + 1, 3))))
+    yield "shape too long", edited(lambda p: setattr(p, "shape", np.zeros(model.num_shape + 1)))
+    yield "None", None
+    yield "string", "abc"
+    yield "list", [0.0, 1.0]
+    d = good.to_dict()
+    yield "dict NaN pose", dict(d, pose=[[nan, 0.0, 0.0]] * J)
+    yield "dict ragged pose", dict(d, pose=[[0.0, 0.0, 0.0], [0.0]])
+    yield "dict complex", dict(d, skeleton=[1j])
+    yield "dict bool", dict(d, expression=[True])
+    yield "dict unknown key", dict(d, betas=[1.0])
+
+
+def test_set_params_validates_everything_before_writing_anything(model_path):
+    """A NaN pose, an inf on joint 0, a NaN translation used to make all evaluated vertices non-finite and
+    NaN identities were stored; wrong types raised raw errors half way through the writes."""
+    rig = api.create_human(bpy.context, model=model_path)
+    model = api.model_of(rig)
+    good = random_params(model, np.random.default_rng(3))
+    api.set_params(rig, good)
+    bone = rig.pose.bones[model.joint_names[3]]
+    bone.rotation_mode = "QUATERNION"  # set_params switches bones to XYZ: a failed call must not
+    bone.rotation_quaternion = (0.9, 0.1, 0.2, 0.3)
+    rig.rotation_mode = "AXIS_ANGLE"
+    rig.update_tag()
+    verts = api.evaluated_vertices(rig)  # evaluate first: drivers write driven bone locations back
+    before = _snapshot(rig)
+    assert np.isfinite(verts).all()
+    for label, bad in _bad_inputs(model, good):
+        with pytest.raises(ParamsError):
+            api.set_params(rig, bad)
+        assert _snapshot(rig) == before, label
+    after = api.evaluated_vertices(rig)
+    assert np.isfinite(after).all() and np.array_equal(after, verts)
+    api.set_params(rig, good)  # and a good call still works
+    assert rig.rotation_mode == "XYZ" and bone.rotation_mode == "XYZ"
+    np.testing.assert_allclose(api.evaluated_vertices(rig), model.forward(good).vertices, atol=1e-5)
