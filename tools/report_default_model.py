@@ -202,7 +202,12 @@ def main(argv: list[str] | None = None) -> int:
         v = meas[k]
         bad = (v < lo) | (v > hi)
         bad_any |= bad
-        mh = f" | MakeHuman held-out [{ref[k].min():6.3f}, {ref[k].max():6.3f}]" if ref is not None else ""
+        mh = (
+            f" | MakeHuman held-out [{ref[k].min():6.3f}, {ref[k].max():6.3f}] mean {ref[k].mean():.4f} "
+            f"sd {ref[k].std():.4f} (samples' sd {v.std():.4f})"
+            if ref is not None
+            else ""
+        )
         print(
             f"  {k:15s} range [{lo:6.3f}, {hi:6.3f}]  samples min {v.min():7.3f} mean {v.mean():7.3f} "
             f"max {v.max():7.3f}  outside: {int(bad.sum())}{mh}"
