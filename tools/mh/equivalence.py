@@ -5,8 +5,10 @@ matrix products and eigendecompositions round differently with each. The build i
 machine (``tests/unit/test_build_default_model.py::test_build_is_deterministic`` compares two builds byte for
 byte), but across CPUs its float64 results move in the last digits (measured: ~1e-9 m in the joint offsets,
 1 float32 ulp in the template, 1 float16 ulp in 0.24 % of the shape basis) and the eigenvectors of the shape
-PCA may come out with the other sign (two components flipped between this repository's build machine and an
-Intel AVX-512 machine: their largest entries are x coordinates of mirrored vertex pairs, a tie).
+PCA may come out with the other sign. Measured on one Intel machine: with ``OPENBLAS_CORETYPE=Prescott`` the
+rebuild is byte-identical to the committed file; with the AVX-512 kernel OpenBLAS picks by default, shape
+components 19 and 45 flip sign (their largest entries are x coordinates of mirrored vertex pairs, a tie the
+build's sign rule breaks by rounding).
 
 The rules (``compare_arrays``, ``compare_forward``):
 
@@ -19,10 +21,11 @@ The rules (``compare_arrays``, ``compare_forward``):
   fits: 1e-5 of the latents' scale).
 * **eigen-bases**: ``shape_basis`` (eigendecomposition of the surfaces' Gram matrix) and ``skeleton_basis``
   (eigendecomposition in the surface metric) are compared after aligning the rebuilt components to the
-  committed ones (``align_basis``: a sign per component, or an orthogonal mix inside a near-degenerate
-  subspace); the arrays whose coordinates live in those bases (``preset_skeleton``, ``preset_shape``,
-  ``prior_mean``, ``prior_covariance``) go through the same alignment. The float16 shape basis must then
-  agree to 1 float16 ulp per element (a float64 value near a rounding boundary may round either way).
+  committed ones (``align_basis``: a sign per component, or, if components of a near-degenerate subspace
+  mixed, the least-squares change of basis, then the ``mixed`` rule: 1e-4 plus a float16 ulp for the basis);
+  the arrays whose coordinates live in those bases (``preset_skeleton``, ``preset_shape``, ``prior_mean``,
+  ``prior_covariance``) go through the same alignment. A sign-aligned float16 shape basis must agree to 1
+  float16 ulp per element (a float64 value near a rounding boundary may round either way).
 * **forward pass** (what a user sees): the rebuilt body and the committed body, both with the committed
   corrective block, on random parameters (skeleton latents, attributes, expressions, large poses, global
   transform; correctives on): vertices, joints and keypoints within 1e-6 m. With random shape latents too,
