@@ -36,8 +36,28 @@ class ModelFormatError(AtlasModelError):
         super().__init__(f"{key}: {problem}")
 
 
+class FileReadError(ModelFormatError):
+    """The model file cannot be opened: it does not exist, is a directory, is unreadable, or its
+    path cannot be resolved (a symlink loop)."""
+
+
 class NotAZipError(ModelFormatError):
-    """The file is not a zip archive (an .npz file is a zip of .npy members)."""
+    """The file is not a zip archive (an .npz file is a zip of .npy members), or its zip structure
+    is corrupt (end record, directory, local headers, offsets, truncated or corrupt data, CRC)."""
+
+
+class UnsupportedArchiveError(ModelFormatError):
+    """A sound zip archive that uses what the format does not allow: a compression method other
+    than stored or deflate (e.g. LZMA, bzip2), encryption, several disks."""
+
+
+class NpyHeaderError(ModelFormatError):
+    """A member's ``.npy`` header is malformed or disagrees with the member's size."""
+
+
+class SizeLimitError(ModelFormatError):
+    """Declared sizes exceed the format's bounds (a dimension, the metadata, the whole archive, or
+    how much the archive inflates): refused before anything large is decompressed."""
 
 
 class PickledDataError(ModelFormatError):
@@ -74,6 +94,11 @@ class IndexRangeError(ModelFormatError):
 
 class WeightSumError(ModelFormatError):
     """Skin weights (or regressor weights) do not sum to one / are negative."""
+
+
+class ValueRangeError(ModelFormatError):
+    """Finite values outside the plausible bounds of their key (docs/model_format.md §6.2), or a
+    covariance that is not positive semi-definite: files that would load but cannot work."""
 
 
 class MetadataError(ModelFormatError):

@@ -16,7 +16,7 @@ import numpy as np
 
 from . import model_format as fmt
 from .correctives import CorrectiveNetwork
-from .errors import AtlasModelError, DefaultModelMissingError, ModelFormatError
+from .errors import AtlasModelError, DefaultModelMissingError, FileReadError, ModelFormatError
 from .kinematics import SkeletonState, depth_levels, forward_kinematics
 from .params import Params
 from .rotation import euler_xyz_to_matrix, quat_xyzw_to_matrix
@@ -59,39 +59,69 @@ class Output:
 
 
 class Model:
-    """An ATLAS-format body model. Construct with :func:`load_model` or :meth:`from_arrays`."""
+    """An ATLAS-format body model. Construct with :func:`load_model` or :meth:`from_arrays`.
+
+    Construction validates the arrays exactly once (:func:`model_format.validate`: layout, values,
+    bounds) and then builds every derived structure once, in the stages below; nothing derived is
+    recomputed per call except what is documented as built on first use (dense analysis matrices).
+    """
 
     def __init__(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any], path: Path | None = None):
-        fmt.validate({**arrays, "metadata": fmt.metadata_array(metadata)}, metadata)
+        self.layout = fmt.validate(arrays, metadata)  # the one validation of this model's data
         self.path = path
         self.metadata = metadata
-        self.arrays = arrays
-        a = arrays
+        self.arrays = arrays  # as stored (save() writes them back unchanged)
+        self._build_surface(arrays)
+        self._build_skeleton(arrays, metadata)
+        self._build_attributes(arrays, metadata)
+        self._build_expressions(arrays, metadata)
+        self._build_skinning(arrays)
+        self.correctives = CorrectiveNetwork.from_arrays(arrays, self.num_vertices)
+        self._build_keypoints(arrays, metadata)
+        self._build_optional_blocks(arrays, metadata)
+
+    # ------------------------------------------------------------------ construction stages
+    def _build_surface(self, a: dict[str, np.ndarray]) -> None:
         self.template = np.ascontiguousarray(a["template"], dtype=np.float32)
         self.faces = np.ascontiguousarray(a["faces"], dtype=np.int32)
+        self.shape_basis = np.ascontiguousarray(a["shape_basis"], dtype=np.float32)
+
+    def _build_skeleton(self, a: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        """Joint tables and the template skeleton: FK of the stored offsets and rest rotations
+        with unit scales, no pose, no global transform — skeletal attributes ℓ = 0, *not*
+        ``skeleton_mean`` (paper eq. 6: the inverse bind is T(θ̄, t̄, 0, 0, 0)⁻¹)."""
         self.joint_names: list[str] = list(metadata["joint_names"])
         self.joint_parents = np.asarray(a["joint_parents"], dtype=np.int64)
         self.joint_offsets = np.asarray(a["joint_offsets"], dtype=np.float64)
         q = np.asarray(a["joint_prerotations"], dtype=np.float64)
         self.joint_prerotations = q / np.linalg.norm(q, axis=1, keepdims=True)
         self.prerotation_matrices = quat_xyzw_to_matrix(self.joint_prerotations)
+        self._levels = depth_levels(self.joint_parents)
+        self.rest = forward_kinematics(
+            self.joint_parents,
+            self.joint_offsets,
+            self.prerotation_matrices,
+            np.ones(self.num_joints),
+            levels=self._levels,
+        )
+        self.joint_rest_matrices = self.rest.matrices
+        self.inverse_bind = np.linalg.inv(self.joint_rest_matrices)
+
+    def _build_attributes(self, a: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        """Dense attribute transforms: translation (J·3, A) and log2 scale (J, A); duplicate table
+        rows add up (the format says so)."""
         self.attribute_names: list[str] = list(metadata["attribute_names"])
         self.attribute_kinds: list[str] = list(metadata["attribute_kinds"])
         self.attribute_groups: list[str] = list(metadata.get("attribute_groups", ["" for _ in self.attribute_names]))
-        self.skin_indices = np.asarray(a["skin_indices"], dtype=np.int64)
-        self.skin_weights = np.asarray(a["skin_weights"], dtype=np.float32)
-        self.shape_basis = np.ascontiguousarray(a["shape_basis"], dtype=np.float32)
         self.skeleton_mean = np.asarray(a["skeleton_mean"], dtype=np.float64)
         self.skeleton_basis = np.asarray(a["skeleton_basis"], dtype=np.float64)
-        self._levels = depth_levels(self.joint_parents)
         J, A = self.num_joints, self.num_attributes
-        # dense attribute transforms: translation (J*3, A), log2 scale (J, A)
         tj = np.asarray(a["attribute_translation_joints"], dtype=np.int64)
         ta = np.asarray(a["attribute_translation_attributes"], dtype=np.int64)
         tv = np.asarray(a["attribute_translation_vectors"], dtype=np.float64)
-        self.attribute_translation = np.zeros((J, 3, A))
-        np.add.at(self.attribute_translation, (tj, slice(None), ta), tv)
-        self.attribute_translation = self.attribute_translation.reshape(J * 3, A)
+        translation = np.zeros((J, 3, A))
+        np.add.at(translation, (tj, slice(None), ta), tv)
+        self.attribute_translation = translation.reshape(J * 3, A)
         self.attribute_scale = np.zeros((J, A))
         np.add.at(
             self.attribute_scale,
@@ -101,7 +131,9 @@ class Model:
             ),
             np.asarray(a["attribute_scale_weights"], dtype=np.float64),
         )
-        # expressions (sparse, float32)
+
+    def _build_expressions(self, a: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        """Sparse expression deltas (float32); a vertex appears at most once per expression."""
         self.expression_names: list[str] = list(metadata.get("expression_names", []))
         if "expression_offsets" in a:
             self._expr_offsets = np.asarray(a["expression_offsets"], dtype=np.int64)
@@ -111,33 +143,58 @@ class Model:
             self._expr_offsets = np.zeros(1, dtype=np.int64)
             self._expr_vertices = np.zeros(0, dtype=np.int64)
             self._expr_deltas = np.zeros((0, 3), dtype=np.float32)
-        # rest skeleton and inverse bind (paper eq. 6: inverse of T(θ̄, t̄, 0, 0, 0))
-        self.rest = forward_kinematics(
-            self.joint_parents, self.joint_offsets, self.prerotation_matrices, np.ones(J), levels=self._levels
-        )
-        self.joint_rest_matrices = self.rest.matrices
-        self.inverse_bind = np.linalg.inv(self.joint_rest_matrices)
+
+    def _build_skinning(self, a: dict[str, np.ndarray]) -> None:
+        """Skin weights renormalised on load: stored rows may sum to 1 ± 1e-3 and every reader
+        (this engine, Blender's Armature modifier, an exporter) must use the same weights."""
+        self.skin_indices = np.asarray(a["skin_indices"], dtype=np.int64)
+        w = np.asarray(a["skin_weights"], dtype=np.float64)
+        self.skin_weights = (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
         self._skin_slots = SkinSlots(self.skin_indices, self.skin_weights)
-        self.correctives = CorrectiveNetwork.from_arrays(a, self.num_vertices)
-        # keypoints
+
+    def _build_keypoints(self, a: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        """The regressor kept sparse (memory ∝ stored entries); duplicate entries add up."""
         self.keypoint_names: list[str] = list(metadata.get("keypoint_names", []))
+        self._kp = None
         if "keypoint_indices" in a:
-            kp = np.zeros((len(self.keypoint_names), self.num_vertices + J))
             ki = np.asarray(a["keypoint_indices"], dtype=np.int64)
-            np.add.at(kp, (ki[0], ki[1]), np.asarray(a["keypoint_weights"], dtype=np.float64))
-            self.keypoint_regressor = kp
-            used = np.nonzero(np.any(kp[:, : self.num_vertices] != 0, axis=0))[0]
-            self._kp_vertex_cols = used
-            self._kp_vertex_weights = np.ascontiguousarray(kp[:, used], dtype=np.float32)
-            self._kp_joint_weights = kp[:, self.num_vertices :]
-        else:
-            self.keypoint_regressor = None
+            kw = np.asarray(a["keypoint_weights"], dtype=np.float64)
+            on_vertex = ki[1] < self.num_vertices
+            joint_w = np.zeros((self.num_keypoints, self.num_joints))
+            np.add.at(joint_w, (ki[0][~on_vertex], ki[1][~on_vertex] - self.num_vertices), kw[~on_vertex])
+            self._kp = (ki[0][on_vertex], ki[1][on_vertex], kw[on_vertex], joint_w)
+
+    def _build_optional_blocks(self, a: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
         self.end_site_names: list[str] = list(metadata.get("end_site_names", []))
         self.end_site_parents = np.asarray(a.get("end_site_parents", np.zeros(0)), dtype=np.int64)
         self.end_site_offsets = np.asarray(a.get("end_site_offsets", np.zeros((0, 3))), dtype=np.float64)
         self.preset_names: list[str] = list(metadata.get("preset_names", []))
         self.lod_names: list[str] = list(metadata.get("lod_names", []))
-        self._lock = threading.Lock()
+        self._polygons = None
+        if "polygon_sizes" in a:
+            self._polygons = (
+                np.asarray(a["polygon_sizes"], dtype=np.int32),
+                np.asarray(a["polygon_vertices"], dtype=np.int32),
+            )
+        uv = a.get("polygon_uvs")
+        self._polygon_uvs = None if uv is None else np.asarray(uv, dtype=np.float32)
+        self._mirror = None
+        if "vertex_mirror" in a:
+            self._mirror = tuple(
+                np.asarray(a[k], dtype=np.int64) for k in ("vertex_mirror", "joint_mirror", "attribute_mirror")
+            )
+        self._lods = {
+            name: tuple(np.asarray(a[fmt.lod_key(name, k)]) for k in ("faces", "vertices", "weights"))
+            for name in self.lod_names
+        }
+        self._hands = {}
+        for side in fmt.HAND_SIDES:
+            if fmt.hand_key(side, "joints") in a:
+                self._hands[side] = (
+                    np.asarray(a[fmt.hand_key(side, "joints")], dtype=np.int64),
+                    np.asarray(a[fmt.hand_key(side, "mean")], dtype=np.float64),
+                    np.asarray(a[fmt.hand_key(side, "components")], dtype=np.float64),
+                )
 
     @property
     def dense_skin_weights(self) -> np.ndarray:
@@ -152,6 +209,20 @@ class Model:
 
     _dense_skin = dense_skin_weights  # backwards-compatible private alias
 
+    @property
+    def keypoint_regressor(self) -> np.ndarray | None:
+        """Dense (Q, V + J) float64 regressor (built on first use; evaluation uses the sparse form)."""
+        if self._kp is None:
+            return None
+        dense = getattr(self, "_kp_dense", None)
+        if dense is None:
+            rows, cols, w, joint_w = self._kp
+            dense = np.zeros((self.num_keypoints, self.num_vertices + self.num_joints))
+            np.add.at(dense, (rows, cols), w)
+            dense[:, self.num_vertices :] = joint_w
+            self._kp_dense = dense
+        return dense
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> Model:
@@ -160,16 +231,14 @@ class Model:
 
     @classmethod
     def from_file(cls, path: str | Path) -> Model:
+        """Read and validate a model file; every failure is a :class:`ModelFormatError` subclass."""
         path = Path(path)
-        arrays = fmt.read_npz(path)
-        meta = fmt.parse_metadata(arrays)
+        arrays, meta = fmt.read_model_file(path)
         try:
-            fmt.validate(arrays, meta)
-            arrays.pop("metadata")
             return cls(arrays, meta, path=path)
         except AtlasModelError:
             raise
-        except Exception as exc:  # noqa: BLE001 - defensive: a file must never crash the caller
+        except Exception as exc:  # noqa: BLE001 - last resort: a file must never crash the caller
             raise ModelFormatError("<file>", f"could not be interpreted ({type(exc).__name__}: {exc})") from None
 
     def save(self, path: str | Path, compress: bool = True) -> None:
@@ -227,25 +296,15 @@ class Model:
     @property
     def polygons(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(sizes (P,), corner vertices (C,)) of the authored polygons (e.g. quads), or None."""
-        if "polygon_sizes" not in self.arrays:
-            return None
-        return (
-            np.asarray(self.arrays["polygon_sizes"], dtype=np.int32),
-            np.asarray(self.arrays["polygon_vertices"], dtype=np.int32),
-        )
+        return self._polygons
 
     @property
     def polygon_uvs(self) -> np.ndarray | None:
-        uv = self.arrays.get("polygon_uvs")
-        return None if uv is None else np.asarray(uv, dtype=np.float32)
+        return self._polygon_uvs
 
     def mirror(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(vertex, joint, attribute) mirror permutations, or None."""
-        if "vertex_mirror" not in self.arrays:
-            return None
-        return tuple(
-            np.asarray(self.arrays[k], dtype=np.int64) for k in ("vertex_mirror", "joint_mirror", "attribute_mirror")
-        )  # type: ignore[return-value]
+        return self._mirror  # type: ignore[return-value]
 
     def expression_delta(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """(vertex indices, (n, 3) float32 deltas) of one expression."""
@@ -254,9 +313,9 @@ class Model:
 
     def lod(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(faces, base-vertex indices (Vl,3), barycentric weights (Vl,3)) of a LOD."""
-        if name not in self.lod_names:
+        if name not in self._lods:
             raise KeyError(f"model has no LOD named {name!r}")
-        return tuple(np.asarray(self.arrays[fmt.lod_key(name, k)]) for k in ("faces", "vertices", "weights"))  # type: ignore[return-value]
+        return self._lods[name]  # type: ignore[return-value]
 
     def lod_vertices(self, name: str, vertices: np.ndarray) -> np.ndarray:
         """Map full-resolution vertices (V, 3) onto LOD ``name`` (barycentric)."""
@@ -265,14 +324,7 @@ class Model:
 
     def hand_pca(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(joints (n,), mean (3n,), components (c, 3n)) of a hand-pose PCA block, or None."""
-        k = fmt.hand_key(side, "joints")
-        if k not in self.arrays:
-            return None
-        return (
-            np.asarray(self.arrays[k], dtype=np.int64),
-            np.asarray(self.arrays[fmt.hand_key(side, "mean")], dtype=np.float64),
-            np.asarray(self.arrays[fmt.hand_key(side, "components")], dtype=np.float64),
-        )
+        return self._hands.get(side)
 
     def apply_hand_pca(self, params: Params, side: str, coefficients: np.ndarray) -> Params:
         """Copy of ``params`` whose ``side`` hand joints take the pose mean + coefficients · components."""
@@ -367,10 +419,13 @@ class Model:
         return linear_blend_skinning(rest_vertices, skin_matrices(state.matrices, self.inverse_bind), self._skin_slots)
 
     def regress_keypoints(self, vertices: np.ndarray, joint_positions: np.ndarray) -> np.ndarray | None:
-        if self.keypoint_regressor is None:
+        if self._kp is None:
             return None
-        gathered = np.take(np.asarray(vertices, dtype=np.float32), self._kp_vertex_cols, axis=0)
-        return (self._kp_vertex_weights @ gathered).astype(np.float64) + self._kp_joint_weights @ joint_positions
+        rows, cols, w, joint_w = self._kp
+        x = np.asarray(vertices, dtype=np.float64)[cols] * w[:, None]
+        Q = self.num_keypoints
+        on_vertices = np.stack([np.bincount(rows, weights=x[:, c], minlength=Q) for c in range(3)], axis=1)
+        return on_vertices + joint_w @ joint_positions
 
     def forward(self, params: Params | None = None, correctives: bool = True) -> Output:
         """Evaluate the posed, shaped body. ``correctives=False`` skips the pose correctives."""
@@ -426,7 +481,10 @@ def load_model(path: str | Path | None = None, cache: bool = True) -> Model:
                 f"the built-in default model is not installed ({path}); build it with "
                 "'python tools/build_default_model.py' or pass the path of an ATLAS model file"
             )
-    path = Path(path).resolve()
+    try:
+        path = Path(path).resolve()
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop (Python 3.11)
+        raise FileReadError("<file>", f"cannot resolve {path}: {exc}") from None
     if not cache:
         return Model.from_file(path)
     try:
