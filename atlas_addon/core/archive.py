@@ -127,8 +127,10 @@ def _directory_extent(fh: BinaryIO, file_size: int) -> tuple[int, int, int]:
             raise NotAZipError("<file>", "corrupt zip64 end record")
         disk, cd_disk, n_disk, n_total, cd_size, cd_offset = rec[4], rec[5], rec[6], rec[7], rec[8], rec[9]
         end = rec_pos
-    if disk != 0 or cd_disk != 0 or n_disk != n_total:
+    if disk != 0 or cd_disk != 0:
         raise UnsupportedArchiveError("<file>", "multi-disk (split) archives are not supported")
+    if n_disk != n_total:
+        raise NotAZipError("<file>", f"end record entry counts disagree ({n_disk} vs {n_total})")
     if n_total > MAX_MEMBERS:
         raise UnsupportedArchiveError("<file>", f"{n_total} members; a model file has at most {MAX_MEMBERS}")
     if cd_size > MAX_DIRECTORY_BYTES or cd_size < n_total * _CDIR.size:
@@ -216,7 +218,8 @@ def _local_data_offset(fh: BinaryIO, e: dict, file_size: int) -> int:
     if flags & (_FLAG_ENCRYPTED | _FLAG_STRONG_ENCRYPTION):
         raise UnsupportedArchiveError(key, "encrypted member; model files are never encrypted")
     if not flags & _FLAG_DESCRIPTOR:  # sizes are in the local header too: they must agree
-        wanted = [w for w, v in (("size", usize), ("compressed_size", csize)) if v == _U32]
+        # a local zip64 extra holds both sizes whenever either overflows (APPNOTE 4.5.3)
+        wanted = ["size", "compressed_size"] if _U32 in (usize, csize) else []
         z64 = _zip64_values(head[n_name:], wanted, key)
         usize, csize = z64.get("size", usize), z64.get("compressed_size", csize)
         if (usize, csize) != (e["size"], e["compressed_size"]):

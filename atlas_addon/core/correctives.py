@@ -101,15 +101,24 @@ class CorrectiveNetwork:
 
     def _make_buckets(self):
         """Groups batched by vertex count (padded to the bucket's largest), so a full evaluation is
-        a handful of batched products instead of one small product per group."""
+        a handful of batched products instead of one small product per group. A bucket's groups
+        differ by at most 2x in vertex count and in hidden units, so padding never holds more than
+        8x the stored second layer (whatever mix of group sizes a file has)."""
         V, H = self.num_vertices, self.num_hidden
         order = sorted(range(len(self.groups)), key=lambda g: self.groups[g].vertices.size)
+        starts = np.concatenate([[0], np.cumsum([g.w2.shape[0] for g in self.groups])]).astype(np.int64)
         buckets = []
         i = 0
         while i < len(order):
             n0 = max(self.groups[order[i]].vertices.size, 1)
+            c0 = self.groups[order[i]].w2.shape[0]
             j = i
-            while j < len(order) and self.groups[order[j]].vertices.size <= 2 * n0:
+            while (
+                j < len(order)
+                and self.groups[order[j]].vertices.size <= 2 * n0
+                and c0 <= 2 * self.groups[order[j]].w2.shape[0]
+                and self.groups[order[j]].w2.shape[0] <= 2 * c0
+            ):
                 j += 1
             ids = order[i:j]
             n = max(self.groups[g].vertices.size for g in ids)
@@ -120,15 +129,12 @@ class CorrectiveNetwork:
             for k, g in enumerate(ids):
                 grp = self.groups[g]
                 cg, ng = grp.w2.shape[0], grp.vertices.size
-                hid[k, :cg] = self._hidden_start(g) + np.arange(cg)
+                hid[k, :cg] = starts[g] + np.arange(cg)
                 out[k, : 3 * ng] = (3 * grp.vertices[:, None] + np.arange(3)).reshape(-1)
                 w2[k, :cg, : 3 * ng] = grp.w2
             buckets.append((hid, out.reshape(-1), w2))
             i = j
         return buckets
-
-    def _hidden_start(self, g: int) -> int:
-        return int(sum(self.groups[k].w2.shape[0] for k in range(g)))
 
     def hidden_all(self, feats: np.ndarray) -> np.ndarray:
         """All hidden activations (H,) from features (F, 6) in one sparse pass."""

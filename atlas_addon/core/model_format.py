@@ -998,8 +998,9 @@ def _read_array(fh: BinaryIO, member: archive.Member, header: NpyHeader) -> np.n
     return arr.reshape(header.shape, order="F" if header.fortran_order else "C")
 
 
-def _read_metadata(fh: BinaryIO, member: archive.Member, header: NpyHeader) -> str:
+def _read_metadata(fh: BinaryIO, member: archive.Member) -> str:
     """The metadata text: a 0-d unicode array, decoded strictly (invalid code points refused)."""
+    header = read_npy_header(archive.MemberStream(fh, member))
     if header.dtype.kind != "U" or header.shape != ():
         raise DTypeMismatchError(
             "metadata", f"must be a 0-d unicode array holding JSON, got {header.dtype} {header.shape}"
@@ -1018,9 +1019,13 @@ def _read(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any], str]
             members = archive.read_directory(fh, os.fstat(fh.fileno()).st_size)
             table = _member_table(members)
             _check_budget(members)
-            headers = {key: read_npy_header(archive.MemberStream(fh, m)) for key, m in table.items()}
-            text = _read_metadata(fh, table["metadata"], headers["metadata"])
+            text = _read_metadata(fh, table["metadata"])
             meta = parse_metadata_text(text)
+            specs = key_specs(meta)
+            for key in table:
+                if key not in specs:  # e.g. a LOD member whose name metadata.lod_names does not list
+                    raise UnexpectedKeyError(key, "not defined by the format (see docs/model_format.md)")
+            headers = {key: read_npy_header(archive.MemberStream(fh, m)) for key, m in table.items()}
             check_layout({k: (h.dtype, h.shape) for k, h in headers.items()}, meta)
             arrays = {k: _read_array(fh, table[k], h) for k, h in headers.items() if k != "metadata"}
         except OSError as exc:
