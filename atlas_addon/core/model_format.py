@@ -626,7 +626,7 @@ def _check_key_values(a: Arrays, lay: Layout) -> None:
             raise NonFiniteError(spec.name, f"{int((~finite).sum())} NaN/Inf value(s)")
         if spec.bound is not None:
             peak = float(np.abs(arr).max())
-            if peak > spec.bound:
+            if peak > spec.bound * (1.0 + 4.0 * float(np.finfo(arr.dtype).eps)):  # the bound as stored
                 raise ValueRangeError(
                     spec.name, f"|value| reaches {peak:.4g}, the format allows at most {spec.bound:g}"
                 )
