@@ -330,7 +330,7 @@ def test_zip_bombs_are_refused_within_the_memory_bound(tmp_path, members, name):
         tracemalloc.stop()
     if key is not None:
         assert info.value.key == key
-    assert peak < 16 * MB, f"{name}: {peak / MB:.1f} MB traced"
+    assert peak < 4 * MB, f"{name}: {peak / MB:.1f} MB traced"  # measured: 0.07-0.85 MB
 
 
 def test_zip_bombs_rss_stays_under_100_mb_in_a_fresh_process(tmp_path, members):

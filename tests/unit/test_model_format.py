@@ -362,6 +362,27 @@ def test_every_key_is_documented():
         "MetadataError",
     ):
         assert name in documented_errors
+    # every error class a file can provoke is in the §6 table
+    for name in dir(E):
+        cls = getattr(E, name)
+        if isinstance(cls, type) and issubclass(cls, E.ModelFormatError) and cls is not E.ModelFormatError:
+            assert f"| `{name}` |" in text, f"{name} missing from the errors table of docs/model_format.md"
+
+
+def test_every_value_bound_is_documented(good):
+    """Each key's bound in KEYS (and the templated keys) appears in the §6.2 table of the document."""
+    text = DOCS.read_text()
+    table = text[text.index("### 6.2 Value bounds") :]
+    rows = {line.split("|")[1]: line.split("|")[2].strip() for line in table.splitlines() if line.startswith("| `")}
+    specs = dict(fmt.key_specs({"lod_names": ["x"]}))
+    for key, spec in specs.items():
+        if spec.bound is None:
+            continue
+        name = key.replace("hand_pca_left", "hand_pca_<side>").replace("hand_pca_right", "hand_pca_<side>")
+        name = name.replace("lod_x_", "lod_<name>_")
+        row = next((cells for label, cells in rows.items() if f"`{name}`" in label), None)
+        assert row is not None, f"{key} has no row in §6.2"
+        assert float(row.split()[0].replace(",", "")) == pytest.approx(spec.bound, rel=1e-6), (key, row)
 
 
 # ------------------------------------------------------------------------------------------------
