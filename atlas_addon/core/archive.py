@@ -109,24 +109,28 @@ def _find_end_record(fh: BinaryIO, file_size: int) -> tuple[int, tuple]:
     raise NotAZipError("<file>", "no zip end-of-archive record at the end of the file (an .npz file is expected)")
 
 
+def _zip64_end_record(fh: BinaryIO, eocd_pos: int) -> tuple[int, tuple]:
+    """Position and (disk, cd disk, entries here, entries, cd size, cd offset) of the zip64 record."""
+    if eocd_pos < _EOCD64_LOCATOR.size:
+        raise NotAZipError("<file>", "zip64 end record locator missing")
+    loc = _EOCD64_LOCATOR.unpack(_read_at(fh, eocd_pos - _EOCD64_LOCATOR.size, _EOCD64_LOCATOR.size, "locator"))
+    if loc[0] != b"PK\x06\x07" or loc[1] != 0 or loc[3] != 1:
+        raise NotAZipError("<file>", "corrupt zip64 end record locator (multi-disk archives are not supported)")
+    rec_pos = loc[2]
+    if rec_pos + _EOCD64.size > eocd_pos - _EOCD64_LOCATOR.size:
+        raise NotAZipError("<file>", f"zip64 end record offset {rec_pos} points outside the archive")
+    rec = _EOCD64.unpack(_read_at(fh, rec_pos, _EOCD64.size, "zip64 end record"))
+    if rec[0] != b"PK\x06\x06":
+        raise NotAZipError("<file>", "corrupt zip64 end record")
+    return rec_pos, rec[4:10]
+
+
 def _directory_extent(fh: BinaryIO, file_size: int) -> tuple[int, int, int]:
     """(entry count, directory offset, directory size), zip64 records followed, all bounds-checked."""
     eocd_pos, (_, disk, cd_disk, n_disk, n_total, cd_size, cd_offset, _) = _find_end_record(fh, file_size)
     end = eocd_pos
     if _U16 in (n_disk, n_total) or _U32 in (cd_size, cd_offset):
-        if eocd_pos < _EOCD64_LOCATOR.size:
-            raise NotAZipError("<file>", "zip64 end record locator missing")
-        loc = _EOCD64_LOCATOR.unpack(_read_at(fh, eocd_pos - _EOCD64_LOCATOR.size, _EOCD64_LOCATOR.size, "locator"))
-        if loc[0] != b"PK\x06\x07" or loc[1] != 0 or loc[3] != 1:
-            raise NotAZipError("<file>", "corrupt zip64 end record locator (multi-disk archives are not supported)")
-        rec_pos = loc[2]
-        if rec_pos + _EOCD64.size > eocd_pos - _EOCD64_LOCATOR.size:
-            raise NotAZipError("<file>", f"zip64 end record offset {rec_pos} points outside the archive")
-        rec = _EOCD64.unpack(_read_at(fh, rec_pos, _EOCD64.size, "zip64 end record"))
-        if rec[0] != b"PK\x06\x06":
-            raise NotAZipError("<file>", "corrupt zip64 end record")
-        disk, cd_disk, n_disk, n_total, cd_size, cd_offset = rec[4], rec[5], rec[6], rec[7], rec[8], rec[9]
-        end = rec_pos
+        end, (disk, cd_disk, n_disk, n_total, cd_size, cd_offset) = _zip64_end_record(fh, eocd_pos)
     if disk != 0 or cd_disk != 0:
         raise UnsupportedArchiveError("<file>", "multi-disk (split) archives are not supported")
     if n_disk != n_total:

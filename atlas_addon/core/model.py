@@ -183,6 +183,9 @@ class Model:
             self._mirror = tuple(
                 np.asarray(a[k], dtype=np.int64) for k in ("vertex_mirror", "joint_mirror", "attribute_mirror")
             )
+        self._build_lods_and_hands(a)
+
+    def _build_lods_and_hands(self, a: dict[str, np.ndarray]) -> None:
         self._lods = {
             name: tuple(np.asarray(a[fmt.lod_key(name, k)]) for k in ("faces", "vertices", "weights"))
             for name in self.lod_names

@@ -386,18 +386,22 @@ def _dtype_name(dtype: np.dtype) -> str:
     return "unicode" if dtype.kind == "U" else dtype.name
 
 
+def _check_version(version: Any) -> None:
+    # bool is an int subclass in Python; JSON true/false is no version number
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
+        raise MetadataError(
+            "metadata.format_version",
+            f"unsupported version {version!r}: an integer 1..{FORMAT_VERSION} (this reader knows <= {FORMAT_VERSION})",
+        )
+
+
 def _check_header_fields(meta: Mapping[str, Any]) -> None:
     for field in REQUIRED_METADATA:
         if field not in meta:
             raise MetadataError(f"metadata.{field}", "required field missing")
     if meta["format"] != FORMAT_NAME:
         raise MetadataError("metadata.format", f"expected {FORMAT_NAME!r}, got {meta['format']!r}")
-    version = meta["format_version"]
-    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
-        raise MetadataError(
-            "metadata.format_version",
-            f"unsupported version {version!r}: an integer 1..{FORMAT_VERSION} (this reader knows <= {FORMAT_VERSION})",
-        )
+    _check_version(meta["format_version"])
     if meta["units"] != "m":
         raise MetadataError("metadata.units", f"must be 'm' (metres), got {meta['units']!r}")
     axes = meta["axes"]
@@ -551,7 +555,10 @@ def _check_names(meta: Mapping[str, Any], sizes: dict[str, int], blocks: tuple[s
                 sizes["Q"] = len(names)
         elif block is not None and block in blocks:
             raise MetadataError(f"metadata.{field}", f"missing (required by the '{block}' block)")
-    A = sizes["A"]
+    _check_attribute_metadata(meta, sizes["A"])
+
+
+def _check_attribute_metadata(meta: Mapping[str, Any], A: int) -> None:
     kinds = meta["attribute_kinds"]
     if not isinstance(kinds, list) or len(kinds) != A or any(k not in ("scale", "length") for k in kinds):
         raise MetadataError("metadata.attribute_kinds", f"must list 'scale' or 'length' for each of the {A} attributes")
