@@ -96,7 +96,9 @@ def _read_at(fh: BinaryIO, offset: int, n: int, what: str, key: str = "<file>") 
 def _find_end_record(fh: BinaryIO, file_size: int) -> tuple[int, tuple]:
     """Position and fields of the end record; it must end the file exactly (comment included)."""
     if file_size < _EOCD.size:
-        raise NotAZipError("<file>", f"{file_size} bytes is too small for a zip archive (an .npz file is expected)")
+        raise NotAZipError(
+            "<file>", f"not a zip archive ({file_size} bytes, too small; an .npz model file is expected)"
+        )
     tail_len = min(file_size, _EOCD.size + _U16)
     tail = _read_at(fh, file_size - tail_len, tail_len, "end record")
     pos = tail.rfind(b"PK\x05\x06")
@@ -106,7 +108,7 @@ def _find_end_record(fh: BinaryIO, file_size: int) -> tuple[int, tuple]:
             if pos + _EOCD.size + fields[7] == tail_len:
                 return file_size - tail_len + pos, fields
         pos = tail.rfind(b"PK\x05\x06", 0, pos)
-    raise NotAZipError("<file>", "no zip end-of-archive record at the end of the file (an .npz file is expected)")
+    raise NotAZipError("<file>", "not a zip archive (no end-of-archive record; an .npz model file is expected)")
 
 
 def _zip64_end_record(fh: BinaryIO, eocd_pos: int) -> tuple[int, tuple]:

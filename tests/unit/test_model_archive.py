@@ -530,3 +530,22 @@ def test_size_limits_come_from_the_headers_alone(members):
         fmt.check_layout(big, meta)
     assert info.value.key == "template"
     fmt.check_layout(shapes, meta)  # the real shapes pass
+
+
+def test_reader_returns_exactly_what_numpy_reads(tmp_path):
+    """The strict reader is not a different reading: every member equals numpy's own np.load,
+    dtype, shape and bytes, on the committed default body (when built) and the test model."""
+    path = tmp_path / "t.npz"
+    make_test_model().save(path)
+    paths = [path]
+    default = ROOT / "atlas_addon" / "data" / "atlas_default.npz"
+    if default.is_file():
+        paths.append(default)
+    for p in paths:
+        ours = fmt.read_npz(p)
+        with np.load(p, allow_pickle=False) as theirs:
+            assert sorted(ours) == sorted(theirs.files)
+            for key in theirs.files:
+                a, b = ours[key], theirs[key]
+                assert a.dtype == b.dtype and a.shape == b.shape, key
+                assert a.tobytes() == b.tobytes(), key
