@@ -147,7 +147,8 @@ def _directory_extent(fh: BinaryIO, file_size: int) -> tuple[int, int, int]:
 
 
 def _zip64_values(extra: bytes, wanted: list[str], key: str) -> dict[str, int]:
-    """Values the zip64 extra field (id 0x0001) carries, in the order the spec fixes."""
+    """Values the zip64 extra field (id 0x0001) carries, in the order the spec fixes (sizes and
+    offset 8 bytes each, the disk number 4)."""
     pos = 0
     while pos + 4 <= len(extra):
         tag, size = struct.unpack_from("<HH", extra, pos)
@@ -155,9 +156,14 @@ def _zip64_values(extra: bytes, wanted: list[str], key: str) -> dict[str, int]:
         if len(body) != size:
             raise NotAZipError(key, "corrupt extra field")
         if tag == 0x0001:
-            if size < 8 * len(wanted):
+            widths = [4 if w == "disk" else 8 for w in wanted]
+            if size < sum(widths):
                 raise NotAZipError(key, "zip64 extra field too short")
-            return {w: struct.unpack_from("<Q", body, 8 * i)[0] for i, w in enumerate(wanted)}
+            out, at = {}, 0
+            for w, n in zip(wanted, widths):
+                out[w] = int.from_bytes(body[at : at + n], "little")
+                at += n
+            return out
         pos += 4 + size
     if wanted:
         raise NotAZipError(key, "zip64 sizes announced but the zip64 extra field is missing")

@@ -236,8 +236,8 @@ class Model:
     def from_file(cls, path: str | Path) -> Model:
         """Read and validate a model file; every failure is a :class:`ModelFormatError` subclass."""
         path = Path(path)
-        arrays, meta = fmt.read_model_file(path)
         try:
+            arrays, meta = fmt.read_model_file(path)
             return cls(arrays, meta, path=path)
         except AtlasModelError:
             raise
@@ -486,7 +486,7 @@ def load_model(path: str | Path | None = None, cache: bool = True) -> Model:
             )
     try:
         path = Path(path).resolve()
-    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop (Python 3.11)
+    except (OSError, RuntimeError, ValueError) as exc:  # RuntimeError: a symlink loop (3.11); ValueError: NUL
         raise FileReadError("<file>", f"cannot resolve {path}: {exc}") from None
     if not cache:
         return Model.from_file(path)

@@ -344,9 +344,7 @@ def parse_metadata_text(text: str) -> dict[str, Any]:
         raise MetadataError("metadata", f"JSON nests {depth} levels deep (at most {MAX_JSON_DEPTH})")
     try:
         meta = json.loads(text, object_pairs_hook=_unique_pairs, parse_constant=_refuse_constant)
-    except (ValueError, RecursionError) as exc:
-        if isinstance(exc, MetadataError):
-            raise
+    except (ValueError, RecursionError) as exc:  # (MetadataError from the hooks passes through)
         raise MetadataError("metadata", f"not valid JSON: {exc}") from None
     if not isinstance(meta, dict):
         raise MetadataError("metadata", "JSON must be an object")
@@ -878,8 +876,8 @@ def _open(path: Path) -> BinaryIO:
         st = os.stat(path)
     except FileNotFoundError:
         raise FileReadError("<file>", f"no such file: {path}") from None
-    except OSError as exc:
-        raise FileReadError("<file>", f"cannot access {path}: {exc.strerror or exc}") from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise FileReadError("<file>", f"cannot access {path}: {getattr(exc, 'strerror', None) or exc}") from None
     if not stat.S_ISREG(st.st_mode):
         raise FileReadError("<file>", f"{path} is not a regular file (an .npz model file is expected)")
     try:

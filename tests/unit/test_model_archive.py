@@ -66,7 +66,7 @@ def deflate(data: bytes) -> bytes:
     return c.compress(data) + c.flush()
 
 
-def craft_zip(entries, comment=b"", tamper=None) -> bytes:
+def craft_zip(entries, comment=b"", tamper=None, zip64_end=False) -> bytes:
     """Build an archive from dicts: name, data (the bytes as stored), method, size, crc, flags.
 
     ``size`` defaults to len(data) for stored members; sizes >= 4 GiB get zip64 extras.
@@ -125,9 +125,14 @@ def craft_zip(entries, comment=b"", tamper=None) -> bytes:
         central += name + cd_extra
     cd_offset = len(out)
     out += central
-    out += struct.pack(
-        "<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(entries), len(entries), len(central), cd_offset, len(comment)
-    )
+    n = len(entries)
+    if zip64_end:  # zip64 end record + locator; the classic record then only says "see zip64"
+        rec_pos = len(out)
+        out += struct.pack("<4sQHHIIQQQQ", b"PK\x06\x06", 44, 45, 45, 0, 0, n, n, len(central), cd_offset)
+        out += struct.pack("<4sIQI", b"PK\x06\x07", 0, rec_pos, 1)
+        out += struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, 0xFFFF, 0xFFFF, 0xFFFFFFFF, 0xFFFFFFFF, len(comment))
+    else:
+        out += struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, n, n, len(central), cd_offset, len(comment))
     return bytes(out + comment)
 
 
@@ -161,6 +166,15 @@ def test_crafted_archive_of_the_test_model_loads(tmp_path, members):
     for method in (0, 8):
         m = load_bytes(tmp_path, craft_zip(entries_of(members, method)), f"ok{method}.npz")
         assert m.num_joints == 18
+
+
+def test_zip64_end_record_and_comment_load(tmp_path, members):
+    m = load_bytes(tmp_path, craft_zip(entries_of(members), comment=b"a comment", zip64_end=True))
+    assert m.num_joints == 18
+    data = bytearray(craft_zip(entries_of(members), zip64_end=True))
+    loc = data.rindex(b"PK\x06\x07")
+    struct.pack_into("<Q", data, loc + 8, 1 << 40)  # zip64 record offset outside the file
+    refused(tmp_path, bytes(data), E.NotAZipError)
 
 
 def test_numpy_savez_files_load(tmp_path):
@@ -549,3 +563,32 @@ def test_reader_returns_exactly_what_numpy_reads(tmp_path):
                 a, b = ours[key], theirs[key]
                 assert a.dtype == b.dtype and a.shape == b.shape, key
                 assert a.tobytes() == b.tobytes(), key
+
+
+def test_path_with_a_nul_byte_is_a_typed_error(tmp_path):
+    with pytest.raises(E.FileReadError):
+        load_model(str(tmp_path / "a\x00b.npz"))
+    with pytest.raises(E.FileReadError):
+        load_model(str(tmp_path / "a\x00b.npz"), cache=False)
+
+
+def test_streamed_archive_with_data_descriptors_loads(tmp_path, members):
+    """zipfile writing to a non-seekable stream uses data descriptors (flag bit 3, local sizes 0)."""
+
+    class Stream(io.RawIOBase):
+        def __init__(self):
+            self.buf = io.BytesIO()
+
+        def writable(self):
+            return True
+
+        def write(self, b):
+            return self.buf.write(b)
+
+    out = Stream()
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, raw in members.items():
+            zf.writestr(name, raw)
+    data = out.buf.getvalue()
+    assert struct.unpack_from("<H", data, 6)[0] & 0x8  # really a data descriptor
+    assert load_bytes(tmp_path, data).num_joints == 18
