@@ -25,6 +25,7 @@ from . import character
 from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path
 from .core import hands as core_hands
+from .core import lod as core_lod
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
@@ -131,6 +132,10 @@ def create_human(
     """
     context, scene = _context_scene(context_or_scene)
     m, path = _resolve(model)
+    try:  # a bad LOD name fails before anything is built
+        lod = core_lod.normalize_name(m, lod)
+    except ValueError as exc:
+        raise ParamsError(str(exc)) from None
     p = params
     if p is None and seed is not None:
         p = m.sample_params(seed)
@@ -147,7 +152,7 @@ def create_human(
     if seed is not None:
         rig.atlas.seed = int(seed)
     _init_artist_controls(rig, m)
-    if lod and lod.lower() != "full":
+    if lod:
         rig_lod.set_lod(rig, lod)
     return rig
 

@@ -717,29 +717,38 @@ def update_hands(out: Path, cfg: BuildConfig, log=print) -> dict:
     The hand blocks depend only on the model's skeleton, pose limits and mirror maps, all of which
     the file already holds, so this gives the same blocks a full build would, without rebuilding
     (and without re-running the machine-dependent PCAs of the bases). Everything else, including
-    a correctives block, is kept byte for byte; the metadata gains ``hand_pca`` and a provenance note.
+    a correctives block, is kept byte for byte; the metadata gains ``hand_pca`` exactly as a full
+    build writes it (so ``exact_content_sha256`` and the rebuild comparison agree with a full build);
+    how the blocks were made is recorded in the provenance sidecar (:func:`update_provenance_sidecar`).
     """
     arrays = fmt.read_npz(out)
     meta = fmt.parse_metadata(arrays)
     arrays.pop("metadata")
     for k in [k for k in arrays if k.startswith(HAND_KEYS_PREFIX)]:
         del arrays[k]
+    prov = meta.setdefault("provenance", {})
+    settings = prov.setdefault("settings", {})
+    cfg = BuildConfig(
+        seed=int(settings.get("seed", cfg.seed)),
+        hand_components=int(settings.get("hand_components", cfg.hand_components)),
+        hand_samples=int(settings.get("hand_samples", cfg.hand_samples)),
+    )
     hands, info = hand_blocks(arrays, meta, cfg)
     arrays.update(hands)
     meta["hand_pca"] = info
-    meta.setdefault("provenance", {})["hand_pca"] = {
-        "generator": "tools/build_default_model.py --hands-only",
-        "tool_version": TOOL_VERSION,
-        "date": build_date(),
-    }
+    # the settings a full build now records (BuildConfig gained the hand fields); no other trace in the
+    # metadata, so it equals a full build's and exact_content_sha256 agrees
+    settings["hand_components"] = cfg.hand_components
+    settings["hand_samples"] = cfg.hand_samples
+    prov.pop("hand_pca", None)
     fmt.write_npz(out, arrays, meta)
     log(f"[build] {out}: hand basis {info['components']} components per hand ({100 * info['explained_variance']:.1f}%)")
     return meta
 
 
 def update_provenance_sidecar(out: Path, meta: dict) -> Path | None:
-    """Keep ``<out>.provenance.json`` true after an in-place update: file hash and size, the
-    metadata's provenance and the hand-basis summary."""
+    """Keep ``<out>.provenance.json`` true after ``--hands-only``: both hashes, the size, the
+    metadata's provenance and how the hand blocks were made."""
     import hashlib
 
     side = out.with_suffix(".provenance.json")
@@ -747,10 +756,17 @@ def update_provenance_sidecar(out: Path, meta: dict) -> Path | None:
         return None
     prov = json.loads(side.read_text(encoding="utf-8"))
     prov["sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
+    written = fmt.read_npz(out)
+    prov["exact_content_sha256"] = EQ.exact_content_sha256(written, fmt.parse_metadata(written))
     prov["size_bytes"] = out.stat().st_size
     prov["provenance"] = meta.get("provenance", prov.get("provenance"))
     if "hand_pca" in meta:
-        prov["hand_pca"] = meta["hand_pca"]
+        prov["hand_pca"] = {
+            **meta["hand_pca"],
+            "made_by": "tools/build_default_model.py --hands-only (the full build makes the same blocks)",
+            "date": build_date(),
+            "tool_version": TOOL_VERSION,
+        }
     side.write_text(json.dumps(prov, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     return side
 

@@ -78,7 +78,13 @@ FLOAT_RULES: dict[str, str] = {
     "preset_attributes": "statistics",
     "prior_mean": "statistics",
     "prior_covariance": "statistics",
+    # hand-pose basis (issue 14): PCA of training poses made on the fitted skeleton
+    "hand_pca_left_mean": "statistics",
+    "hand_pca_right_mean": "statistics",
+    "hand_pca_left_components": "statistics",
+    "hand_pca_right_components": "statistics",
 }
+HAND_COMPONENTS = ("hand_pca_left_components", "hand_pca_right_components")
 SCALE_NOTE = {
     "prior_mean": "1 (unit-variance latents; the mean is zero by construction)",
     "preset_attributes": "max |preset attribute vector| (this array is the small remainder after the basis)",
@@ -225,6 +231,13 @@ def compare_arrays(
         for T, affected in ((Tk, IN_SKELETON_BASIS), (Ts, IN_SHAPE_BASIS)):
             if not np.array_equal(np.abs(T), np.eye(T.shape[0])):
                 mixed.update(affected)
+    for k in HAND_COMPONENTS:  # PCA components: equal up to sign (or a mix of a near-degenerate pair)
+        if k in rebuilt and k in committed and rebuilt[k].shape == committed[k].shape:
+            T = align_basis(rebuilt[k], committed[k])
+            al = dict(al)
+            al[k] = _apply(T, rebuilt[k])
+            if not np.array_equal(np.abs(T), np.eye(T.shape[0])):
+                mixed.add(k)
     for k in keys:
         if k not in rebuilt or k not in committed:
             rows.append(Row(k, "present", 1.0, 0.0, "only in one file"))
