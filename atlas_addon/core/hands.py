@@ -339,8 +339,10 @@ def apply_hand_pose(model, params: Params, side: str, name_or_coefficients, amou
         target = preset_pose(model, side, name_or_coefficients, p)
         joints = np.array(lay.joints)
     else:
-        target = hand_pose_from_coefficients(model, side, name_or_coefficients)
-        joints = hand_basis(model, side)[0]
+        target = hand_pose_from_coefficients(model, side, name_or_coefficients)  # raises without a basis
+        basis = hand_basis(model, side)
+        assert basis is not None
+        joints = basis[0]
     a = float(amount)
     if not np.isfinite(a):
         raise ValueError("amount must be finite")

@@ -58,7 +58,7 @@ class LodMesh:
 
     def map(self, x: np.ndarray) -> np.ndarray:
         """Full-resolution per-vertex data (V, k) -> this mesh's vertices (n, k)."""
-        if self.index is None:
+        if self.index is None or self.weights is None:
             return np.asarray(x)
         return map_offsets(self.index, self.weights, x)
 
@@ -71,7 +71,7 @@ def map_offsets(index: np.ndarray, weights: np.ndarray, x: np.ndarray) -> np.nda
 
 
 def _skin(model, index: np.ndarray | None, weights: np.ndarray | None) -> list[tuple[np.ndarray, np.ndarray]]:
-    if index is None:
+    if index is None or weights is None:
         return vertex_group_weights(model)
     n = index.shape[0]
     J = model.num_joints
@@ -163,14 +163,13 @@ def lod_uvs_by_candidates(faces, index, weights, polys_of, uv_in) -> np.ndarray:
     out = np.zeros((faces.shape[0] * 3, 2))
     for t, tri in enumerate(faces.tolist()):
         options = [cands[v] for v in tri]
-        if all(len(o) == 1 for o in options):
-            best = [o[0] for o in options]
-        else:
-            best, best_len = None, np.inf
+        best = [o[0] for o in options]
+        if not all(len(o) == 1 for o in options):
+            best_len = float("inf")
             for a in options[0]:
                 for b in options[1]:
                     for c in options[2]:
-                        ln = np.linalg.norm(a - b) + np.linalg.norm(b - c) + np.linalg.norm(c - a)
+                        ln = float(np.linalg.norm(a - b) + np.linalg.norm(b - c) + np.linalg.norm(c - a))
                         if ln < best_len:
                             best, best_len = [a, b, c], ln
         out[3 * t : 3 * t + 3] = best

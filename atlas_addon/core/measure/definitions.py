@@ -220,7 +220,7 @@ GIRTHS: tuple[Girth, ...] = (
 )
 
 MEASUREMENT_NAMES: tuple[str, ...] = tuple(m.name for m in LENGTHS) + tuple(g.name for g in GIRTHS)
-_LABELS = {m.name: m.label for m in (*LENGTHS, *GIRTHS)}
+_LABELS = {**{m.name: m.label for m in LENGTHS}, **{g.name: g.label for g in GIRTHS}}
 _KINDS = {**{m.name: "length" for m in LENGTHS}, **{g.name: "girth" for g in GIRTHS}}
 
 

@@ -37,7 +37,7 @@ def mesh_edges(faces: np.ndarray) -> np.ndarray:
     return np.unique(e, axis=0)
 
 
-def polygon_edges(sizes: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def polygon_edges(sizes: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Edges of a polygon mesh: (unique sorted edges (n, 2), and for every polygon side its edge
     pair and polygon id (s, 2), (s,)) — the input of :func:`edge_faces` for polygons. Measuring on
     the authored polygons (quads) instead of a triangulation keeps sections mirror-symmetric (a

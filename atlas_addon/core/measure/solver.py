@@ -178,6 +178,7 @@ def measurement_ranges(measurer: Measurer, bound: float = 3.0) -> dict[str, tupl
     else:
         C = np.eye(mean.size)
     ev = measurer.evaluate(Params(skeleton=mean[:K], shape=mean[K:]), jacobian=True)
+    assert ev.jacobian is not None
     J = np.concatenate([ev.jacobian[:, :K], ev.jacobian[:, K + A :]], axis=1)
     sd = np.sqrt(np.clip(np.einsum("mi,ij,mj->m", J, C, J), 0.0, None))
     out = {n: (float(v - bound * s_), float(v + bound * s_)) for n, v, s_ in zip(ev.names, ev.values, sd)}
@@ -439,7 +440,7 @@ def solve_measurements(
             n,
             v,
             start[n],
-            after.get(n),
+            float(after.to_dict()[n]),
             tolerance,
             limit=targets[n] if targets[n] != v else None,
             range=ranges[n],
