@@ -73,6 +73,7 @@ def test_execute_returns_cancelled_and_reports(tmp_path):
             self.reports = []
             self.preset, self.use_random, self.seed = "", False, 0
             self.model_path, self.use_scene_settings = str(tmp_path / "missing.npz"), False
+            self.lod = ""
 
         def report(self, kind, msg):
             self.reports.append((kind, msg))
