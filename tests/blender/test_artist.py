@@ -229,6 +229,9 @@ def test_lod_switch_and_parity(model_path, model, rng):
         got, want = _lod_parity(rig, model, name)
         assert np.abs(got - want).max() < (2e-5 if exact else 6e-3), name
         assert body.data.uv_layers and len(body.data.uv_layers[0].uv) == 3 * len(body.data.polygons)
+        faces = model.lod(name)[0]
+        if faces.shape[0] > 1:  # (the synthetic test model's LOD is a vertex subset without faces)
+            assert len(body.data.polygons) == faces.shape[0]
     api.set_lod(rig, "full")
     assert api.lod(rig) == "" and len(body.data.vertices) == model.num_vertices
     _update()

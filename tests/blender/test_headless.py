@@ -157,7 +157,7 @@ def test_headless_on_each_model_with_usd(model_path, model, tmp_path):
 def test_headless_artist_controls(model_path, model, tmp_path):
     """--measure / --hand / --lod: the JSON reports the solve, the hands and the LOD; the .blend has them."""
     args = ["--model", model_path, "--preset", model.preset_names[0], "--no-render", "--out", str(tmp_path)]
-    args += ["--measure", "height=178,waist=76", "--lod", model.lod_names[-1]]
+    args += ["--measure", "height=178,waist=76", "--lod", model.lod_names[-1], "--export", "glb"]
     has_hands = any("thumb" in n for n in model.joint_names)
     if has_hands:
         args += ["--hand", "left=point,right=fist"]
@@ -172,3 +172,12 @@ def test_headless_artist_controls(model_path, model, tmp_path):
         summary["lod"] == model.lod_names[-1] and summary["body_vertices"] == model.lod(model.lod_names[-1])[1].shape[0]
     )
     assert summary["hands"] == ({"left": "point", "right": "fist"} if has_hands else {})
+    # the exporter sees the LOD body: a skinned glTF mesh of the LOD's size (UV seams split vertices).
+    # (The synthetic test model's LOD is a vertex subset without faces: nothing to export there.)
+    if model.lod(model.lod_names[-1])[0].shape[0] > 1:
+        import trimesh
+
+        scene = trimesh.load(summary["files"]["glb"])
+        meshes = list(scene.geometry.values()) if hasattr(scene, "geometry") else [scene]
+        n = sum(len(m.vertices) for m in meshes)
+        assert summary["body_vertices"] <= n < min(3 * summary["body_vertices"], model.num_vertices)
