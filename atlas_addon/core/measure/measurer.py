@@ -173,9 +173,9 @@ def _soft_extreme(z: np.ndarray, sign: float) -> tuple[float, np.ndarray]:
 class Measurer:
     """The measurement table resolved on one model, with a small LRU cache of results.
 
-    Construction (once per model, ~0.1-0.3 s on the default body) finds the joint roles, the vertex
+    Construction (once per model, ~0.3-0.6 s on the default body) finds the joint roles, the vertex
     regions, the landmark levels on the template and the landmark vertices; :meth:`measure` then
-    costs ~1-2 ms (cached by the identity parameters).
+    costs ~7 ms for all 14 measurements (cached by the identity parameters).
     """
 
     CACHE_SIZE = 64
