@@ -23,8 +23,7 @@ import numpy as np
 
 from . import character
 from .bridge import armature_io, mesh_io
-from .core import Model, Params, default_model_path
-from .core import rigplan as rp
+from .core import Model, Params, default_model_path, posing
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
 from .drivers.correctives import bake, evaluator
@@ -247,7 +246,7 @@ def pose_preset(armature, kind: str = "T_POSE") -> np.ndarray:
     """Pose (J, 3) of a preset (REST, A_POSE, T_POSE, DEMO) for the character's current skeleton (not applied)."""
     rig = _rig(armature)
     model = character.model_for(rig)
-    return rp.pose_preset(model, character.get_params(rig, model), kind)
+    return posing.pose_preset(model, character.get_params(rig, model), kind)
 
 
 def measurements(armature) -> Measurements:

@@ -10,7 +10,7 @@ import numpy as np
 
 from . import preferences
 from .bridge import armature_io, mesh_io
-from .core import Params, load_model
+from .core import Params, load_model, naming, ranges
 from .core import rigplan as rp
 from .core.errors import AtlasModelError
 from .core.rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
@@ -203,13 +203,13 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
         )
     p = params.resolved(model)  # raises ParamsError when vectors are too long
     a = rig.atlas
-    ranges = (
-        (a.shape, p.shape, rp.SHAPE_RANGE),
-        (a.expression, p.expression, rp.EXPRESSION_RANGE),
-        (a.skeleton, p.skeleton, rp.LATENT_RANGE),
-        (a.attributes, p.skeletal_attributes, rp.ATTRIBUTE_RANGE),
+    limits = (
+        (a.shape, p.shape, ranges.SHAPE_RANGE),
+        (a.expression, p.expression, ranges.EXPRESSION_RANGE),
+        (a.skeleton, p.skeleton, ranges.LATENT_RANGE),
+        (a.attributes, p.skeletal_attributes, ranges.ATTRIBUTE_RANGE),
     )
-    for coll, vec, (lo, hi) in ranges:
+    for coll, vec, (lo, hi) in limits:
         if vec.size and (vec.min() < lo or vec.max() > hi):
             log.warning("parameters outside [%g, %g] are clamped on '%s'", lo, hi, rig.name)
         armature_io.write_values(coll, np.clip(vec, lo, hi))
@@ -236,7 +236,7 @@ def apply_corrective_flag(rig) -> None:
     body = body_of(rig)
     if body is None or body.data.shape_keys is None:
         return
-    kb = body.data.shape_keys.key_blocks.get(rp.CORRECTIVE_KEY)
+    kb = body.data.shape_keys.key_blocks.get(naming.CORRECTIVE_KEY)
     if kb is not None:
         kb.mute = not (rig.atlas.correctives and rig.atlas.has_correctives)
         body.data.shape_keys.update_tag()
@@ -247,7 +247,7 @@ def corrective_key(rig):
     body = body_of(rig)
     if body is None or body.data.shape_keys is None:
         return None
-    return body.data.shape_keys.key_blocks.get(rp.CORRECTIVE_KEY)
+    return body.data.shape_keys.key_blocks.get(naming.CORRECTIVE_KEY)
 
 
 def write_corrective_offsets(rig, offsets: np.ndarray, model=None) -> None:
@@ -255,5 +255,5 @@ def write_corrective_offsets(rig, offsets: np.ndarray, model=None) -> None:
     body = body_of(rig)
     if body is None:
         raise AtlasModelError(f"'{rig.name}' has no body mesh")
-    basis = mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY)
-    mesh_io.write_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY, basis + np.asarray(offsets, dtype=np.float32))
+    basis = mesh_io.read_shape_key_coordinates(body.data, naming.BASIS_KEY)
+    mesh_io.write_shape_key_coordinates(body.data, naming.CORRECTIVE_KEY, basis + np.asarray(offsets, dtype=np.float32))

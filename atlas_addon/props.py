@@ -22,7 +22,7 @@ from bpy.props import (
 )
 
 from . import character
-from .core import rigplan as _rp
+from .core import ranges
 from .drivers.correctives import evaluator
 
 
@@ -37,10 +37,10 @@ class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
         name="Value",
         description="Surface shape coefficient (unit variance)",
         default=0.0,
-        min=_rp.SHAPE_RANGE[0],
-        max=_rp.SHAPE_RANGE[1],
-        soft_min=_rp.SHAPE_SOFT_RANGE[0],
-        soft_max=_rp.SHAPE_SOFT_RANGE[1],
+        min=ranges.SHAPE_RANGE[0],
+        max=ranges.SHAPE_RANGE[1],
+        soft_min=ranges.SHAPE_SOFT_RANGE[0],
+        soft_max=ranges.SHAPE_SOFT_RANGE[1],
         precision=3,
         step=10,
         update=_tag_owner,
@@ -52,10 +52,10 @@ class ATLAS_PG_expression_value(bpy.types.PropertyGroup):
         name="Value",
         description="Expression weight (0 = neutral, 1 = full)",
         default=0.0,
-        min=_rp.EXPRESSION_RANGE[0],
-        max=_rp.EXPRESSION_RANGE[1],
-        soft_min=_rp.EXPRESSION_RANGE[0],
-        soft_max=_rp.EXPRESSION_RANGE[1],
+        min=ranges.EXPRESSION_RANGE[0],
+        max=ranges.EXPRESSION_RANGE[1],
+        soft_min=ranges.EXPRESSION_RANGE[0],
+        soft_max=ranges.EXPRESSION_RANGE[1],
         precision=3,
         step=5,
         update=_tag_owner,
@@ -67,10 +67,10 @@ class ATLAS_PG_latent_value(bpy.types.PropertyGroup):
         name="Value",
         description="Skeleton latent coefficient (unit variance)",
         default=0.0,
-        min=_rp.LATENT_RANGE[0],
-        max=_rp.LATENT_RANGE[1],
-        soft_min=_rp.LATENT_SOFT_RANGE[0],
-        soft_max=_rp.LATENT_SOFT_RANGE[1],
+        min=ranges.LATENT_RANGE[0],
+        max=ranges.LATENT_RANGE[1],
+        soft_min=ranges.LATENT_SOFT_RANGE[0],
+        soft_max=ranges.LATENT_SOFT_RANGE[1],
         precision=3,
         step=10,
         update=_tag_owner,
@@ -83,10 +83,10 @@ class ATLAS_PG_attribute_value(bpy.types.PropertyGroup):
         description="Direct skeletal attribute offset: length attributes are fractions of the "
         "rest bone (0.1 = 10% longer), scale attributes log2 units (1 = twice as large)",
         default=0.0,
-        min=_rp.ATTRIBUTE_RANGE[0],
-        max=_rp.ATTRIBUTE_RANGE[1],
-        soft_min=_rp.ATTRIBUTE_SOFT_RANGE[0],
-        soft_max=_rp.ATTRIBUTE_SOFT_RANGE[1],
+        min=ranges.ATTRIBUTE_RANGE[0],
+        max=ranges.ATTRIBUTE_RANGE[1],
+        soft_min=ranges.ATTRIBUTE_SOFT_RANGE[0],
+        soft_max=ranges.ATTRIBUTE_SOFT_RANGE[1],
         precision=3,
         step=1,
         update=_tag_owner,

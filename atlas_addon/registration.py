@@ -30,10 +30,7 @@ POINTERS = (
 def _on_load_post(*_args):
     """After a file load: drop runtime caches keyed by object pointers (cheap, never raises)."""
     try:
-        from .ui import panels
-
         character.clear_caches()
-        panels.clear_caches()
         props.clear_preset_cache()
     except Exception:
         log.exception("ATLAS load_post handler failed")

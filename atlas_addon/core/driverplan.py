@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .rigplan import MeshSpec, plan_mesh
+
 __all__ = [
     "ATTRIBUTE_PROPERTY",
     "MAX_EXPRESSION_LENGTH",
@@ -352,11 +354,9 @@ def _escape(name: str) -> str:
     return name.replace("\\", "\\\\").replace('"', '\\"')
 
 
-def plan_drivers(model, mesh_spec=None) -> DriverPlan:
+def plan_drivers(model, mesh_spec: MeshSpec | None = None) -> DriverPlan:
     """All drivers of a character built from ``model`` (``mesh_spec`` gives the shape-key names;
     default :func:`atlas_addon.core.rigplan.plan_mesh`)."""
-    from .rigplan import plan_mesh
-
     mesh_spec = mesh_spec or plan_mesh(model)
     b = _Builder()
     # --- shape keys

@@ -24,8 +24,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .naming import joint_region, joint_side, name_tokens
 from .params import Params
-from .rigplan import arm_chains, joint_region, joint_side, name_tokens
+from .posing import arm_chains
 
 __all__ = ["Measurements", "Measurer", "measure", "skeleton_key"]
 

@@ -11,9 +11,8 @@
   one per expression, one corrective key), an Armature modifier with bind = rest;
 * the parameter layout for the character's PropertyGroup (names, groups, slider ranges).
 
-Also here, because the rig needs them and they are pure kinematics: joint classification (side,
-body region, arm chains) and the pose presets (A-pose, T-pose, a demo pose) computed on the shaped
-skeleton.
+Naming rules (sides, regions, expression groups, the key names) are in :mod:`.naming`, slider
+ranges in :mod:`.ranges`, pose presets in :mod:`.posing`.
 
 Why the Blender rig reproduces ``Model.forward`` exactly (verified in tests/unit/test_rigplan.py and
 tests/blender/test_parity.py): Blender computes ``pose(j) = pose(p) · rest(p)⁻¹ · rest(j) · T(loc) · R · S``
@@ -27,221 +26,46 @@ X̃ with ``pose(j) · rest(j)⁻¹`` = the core's ``G_j · IB_j``.
 from __future__ import annotations
 
 import hashlib
-import re
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .params import Params
-from .rotation import matrix_to_euler_xyz
+from .naming import (
+    BASIS_KEY,
+    BONE_COLLECTIONS,
+    CORRECTIVE_KEY,
+    EXPRESSION_GROUPS,
+    expression_group,
+    joint_collections,
+    joint_side,
+    unique_names,
+)
+from .ranges import EXPRESSION_RANGE, SHAPE_RANGE
 
 __all__ = [
-    "ATTRIBUTE_RANGE",
-    "ATTRIBUTE_SOFT_RANGE",
-    "BASIS_KEY",
-    "BONE_COLLECTIONS",
-    "CORRECTIVE_KEY",
-    "EXPRESSION_GROUPS",
-    "EXPRESSION_RANGE",
-    "LATENT_RANGE",
-    "LATENT_SOFT_RANGE",
-    "POSE_PRESETS",
-    "SHAPE_RANGE",
-    "SHAPE_SOFT_RANGE",
-    "ArmChain",
+    "LEAF_LENGTH_FRACTION",
+    "LEAF_LENGTH_RANGE",
+    "MIN_BONE_LENGTH",
     "BoneSpec",
     "MeshSpec",
     "ModifierSpec",
     "ParamLayout",
     "RigPlan",
     "ShapeKeySpec",
-    "arm_chains",
-    "expression_group",
-    "joint_region",
-    "joint_side",
     "mesh_topology",
-    "name_tokens",
     "param_layout",
     "plan_bones",
     "plan_mesh",
     "plan_rig",
-    "pose_preset",
     "rig_fingerprint",
     "shape_key_coordinates",
     "vertex_group_weights",
 ]
 
-# ----------------------------------------------------------------------------------------------
-# constants shared with the Blender layer (props.py uses the same ranges)
-# ----------------------------------------------------------------------------------------------
-
-BONE_COLLECTIONS = ("torso", "arms", "legs", "hands", "face")
-BASIS_KEY = "Basis"
-CORRECTIVE_KEY = "ATLAS_corrective"
-
-# Hard ranges of the parameters equal the shape-key slider ranges, so a driver output is never
-# clamped by Blender (a shape key's value is clamped to [slider_min, slider_max], at most ±10).
-SHAPE_RANGE = (-10.0, 10.0)
-SHAPE_SOFT_RANGE = (-5.0, 5.0)
-EXPRESSION_RANGE = (-1.0, 2.0)
-LATENT_RANGE = (-20.0, 20.0)
-LATENT_SOFT_RANGE = (-5.0, 5.0)
-ATTRIBUTE_RANGE = (-5.0, 5.0)
-ATTRIBUTE_SOFT_RANGE = (-1.0, 1.0)
-
 MIN_BONE_LENGTH = 0.005  # m
 LEAF_LENGTH_FRACTION = 0.35  # of the parent bone
 LEAF_LENGTH_RANGE = (0.01, 0.06)  # m
-
-EXPRESSION_GROUPS = ("brows", "eyes", "jaw", "mouth", "cheeks/nose", "tongue", "other")
-
-# ----------------------------------------------------------------------------------------------
-# names: tokens, sides, regions
-# ----------------------------------------------------------------------------------------------
-
-_CAMEL = re.compile(r"(?<=[a-z])(?=[A-Z])")
-
-
-def name_tokens(name: str) -> list[str]:
-    """Lower-case word tokens of a joint/shape name: ``"index_meta_l"`` -> ``["index", "meta", "l"]``,
-    ``"thumb1_l"`` -> ``["thumb", "l"]``, ``"browDownLeft"`` -> ``["brow", "down", "left"]``."""
-    parts = re.split(r"[^A-Za-z]+", _CAMEL.sub("_", name))
-    return [p.lower() for p in parts if p]
-
-
-def joint_side(name: str) -> str:
-    """``'L'``, ``'R'`` or ``''`` (centre) from the usual naming conventions
-    (``_l``/``_r``, ``.L``/``.R``, ``l_``/``r_`` prefixes, ``left``/``right`` words)."""
-    tokens = name_tokens(name)
-    if not tokens:
-        return ""
-    if tokens[-1] in ("l", "left") or tokens[0] in ("l", "left") or "left" in tokens:
-        return "L"
-    if tokens[-1] in ("r", "right") or tokens[0] in ("r", "right") or "right" in tokens:
-        return "R"
-    return ""
-
-
-_REGION_WORDS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("face", ("jaw", "eye", "tongue", "teeth", "brow", "lip", "nose", "cheek", "mouth", "chin", "eyelid", "ear")),
-    ("hands", ("thumb", "index", "middle", "ring", "pinky", "finger", "meta", "metacarpal", "palm", "carpal")),
-    (
-        "arms",
-        (
-            "clavicle",
-            "scapula",
-            "shoulder",
-            "upperarm",
-            "uparm",
-            "elbow",
-            "forearm",
-            "lowarm",
-            "wrist",
-            "arm",
-            "hand",
-            "humerus",
-            "radius",
-            "ulna",
-        ),
-    ),
-    (
-        "legs",
-        (
-            "hip",
-            "thigh",
-            "upleg",
-            "upperleg",
-            "knee",
-            "lowleg",
-            "lowerleg",
-            "shin",
-            "calf",
-            "ankle",
-            "talocrural",
-            "subtalar",
-            "ball",
-            "foot",
-            "toe",
-            "heel",
-            "leg",
-            "femur",
-            "tibia",
-        ),
-    ),
-    (
-        "torso",
-        ("root", "pelvis", "spine", "chest", "neck", "head", "torso", "hips", "abdomen", "body", "world", "waist"),
-    ),
-)
-
-
-def joint_region(name: str) -> str | None:
-    """Body region (one of :data:`BONE_COLLECTIONS`) from a joint name, or None if unknown."""
-    tokens = set(name_tokens(name))
-    for region, words in _REGION_WORDS:
-        if tokens & set(words):
-            return region
-    return None
-
-
-def _joint_collections(names: list[str], parents: np.ndarray) -> list[str]:
-    """Region of every joint; unknown names inherit the parent's region (torso at the top)."""
-    out: list[str] = []
-    for j, name in enumerate(names):
-        region = joint_region(name)
-        if region is None:
-            p = int(parents[j])
-            region = out[p] if p >= 0 else "torso"
-        out.append(region)
-    return out
-
-
-_EXPR_RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("tongue", ("tongue",)),
-    ("brows", ("brow", "brows", "forehead")),
-    ("eyes", ("eye", "blink", "squint", "wide", "eyelid", "lid", "look")),
-    ("jaw", ("jaw", "chin")),
-    ("cheeks/nose", ("cheek", "nose", "sneer", "nostril", "puff")),
-    (
-        "mouth",
-        (
-            "mouth",
-            "lip",
-            "lips",
-            "smile",
-            "frown",
-            "pucker",
-            "funnel",
-            "dimple",
-            "press",
-            "roll",
-            "shrug",
-            "stretch",
-            "upper",
-            "lower",
-            "close",
-            "kiss",
-        ),
-    ),
-)
-
-
-def expression_group(name: str) -> str:
-    """UI group of an expression (ARKit-style names): brows, eyes, jaw, mouth, cheeks/nose, tongue, other."""
-    tokens = name_tokens(name)
-    if not tokens:
-        return "other"
-    first = tokens[0]
-    for group, words in _EXPR_RULES:  # the leading word decides (ARKit: "eyeBlinkLeft", "mouthSmile...")
-        if first in words:
-            return group
-    tset = set(tokens)
-    for group, words in _EXPR_RULES:
-        if tset & set(words):
-            return group
-    return "other"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -417,7 +241,7 @@ def plan_bones(model) -> tuple[BoneSpec, ...]:
     sites: list[list[int]] = [[] for _ in range(J)]
     for s, p in enumerate(model.end_site_parents):
         sites[int(p)].append(s)
-    collections = _joint_collections(names, parents)
+    collections = joint_collections(names, parents)
     lengths = np.zeros(J)
     length_from: list[str] = []
     for j in range(J):
@@ -461,19 +285,6 @@ def plan_bones(model) -> tuple[BoneSpec, ...]:
     return tuple(bones)
 
 
-def _unique(names: Iterable[str], taken: set[str], prefix: str) -> list[str]:
-    out = []
-    for n in names:
-        cand = n if n not in taken else f"{prefix}{n}"
-        k = 1
-        while cand in taken:
-            cand = f"{prefix}{n}.{k:03d}"
-            k += 1
-        taken.add(cand)
-        out.append(cand)
-    return out
-
-
 def param_layout(model) -> ParamLayout:
     S, E, K = model.num_shape, model.num_expression, model.num_skeleton
     shape_names = list(model.metadata.get("shape_names", [])) or [f"shape_{n:02d}" for n in range(S)]
@@ -497,9 +308,9 @@ def plan_mesh(model, name: str = "ATLAS_body", layout: ParamLayout | None = None
     polys = model.polygons
     taken = {BASIS_KEY, CORRECTIVE_KEY}
     shape_keys = [ShapeKeySpec(BASIS_KEY, "basis", -1, 0.0, 1.0)]
-    for n, nm in enumerate(_unique(layout.shape_names, taken, "shape_")):
+    for n, nm in enumerate(unique_names(layout.shape_names, taken, "shape_")):
         shape_keys.append(ShapeKeySpec(nm, "shape", n, *SHAPE_RANGE))
-    for m, nm in enumerate(_unique(layout.expression_names, taken, "expr_")):
+    for m, nm in enumerate(unique_names(layout.expression_names, taken, "expr_")):
         shape_keys.append(ShapeKeySpec(nm, "expression", m, *EXPRESSION_RANGE))
     # the live-corrective evaluator rewrites this key's coordinates; all-zero offsets until then
     shape_keys.append(ShapeKeySpec(CORRECTIVE_KEY, "corrective", -1, 0.0, 1.0, value=1.0, lock_shape=True))
@@ -577,171 +388,3 @@ def shape_key_coordinates(model, spec: ShapeKeySpec) -> np.ndarray:
         verts, deltas = model.expression_delta(spec.index)
         x[verts] += deltas
     return x
-
-
-# ----------------------------------------------------------------------------------------------
-# arm chains and pose presets
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ArmChain:
-    """Joints of one arm: upper (shoulder), lower (elbow), hand (wrist); ``hand_tip`` is the point
-    index (joint index, or J + end-site index) that gives the hand's direction (-1 if none)."""
-
-    side: str
-    upper: int
-    lower: int
-    hand: int
-    hand_tip: int
-
-
-_UPPER = ("shoulder", "upperarm", "uparm", "humerus")
-_LOWER = ("elbow", "forearm", "lowarm", "lowerarm")
-_HAND = ("wrist", "hand")
-
-
-def _first(model, words: tuple[str, ...], side: str, exclude: tuple[str, ...] = ()) -> int:
-    for j, n in enumerate(model.joint_names):
-        t = set(name_tokens(n))
-        if joint_side(n) == side and t & set(words) and not t & set(exclude):
-            return j
-    return -1
-
-
-def _is_descendant(parents: np.ndarray, j: int, ancestor: int) -> bool:
-    while j >= 0:
-        if j == ancestor:
-            return True
-        j = int(parents[j])
-    return False
-
-
-def arm_chains(model) -> list[ArmChain]:
-    """The left and right arm chains found by name (empty if the model's names are not recognised)."""
-    out = []
-    parents = model.joint_parents
-    for side in ("L", "R"):
-        up = _first(model, _UPPER, side, ("twist",))
-        lo = _first(model, _LOWER, side, ("twist",))
-        ha = _first(model, _HAND, side, ("twist",))
-        if min(up, lo, ha) < 0 or not (_is_descendant(parents, lo, up) and _is_descendant(parents, ha, lo)):
-            continue
-        tip = -1
-        for s, p in enumerate(model.end_site_parents):  # an end site of the hand itself
-            if int(p) == ha:
-                tip = model.num_joints + s
-        if tip < 0:  # else the middle finger's first joint, else the hand's first child
-            kids = [c for c in range(model.num_joints) if int(parents[c]) == ha]
-            mid = [c for c in kids if "middle" in name_tokens(model.joint_names[c])]
-            if mid or kids:
-                tip = (mid or kids)[0]
-        out.append(ArmChain(side, up, lo, ha, tip))
-    return out
-
-
-def _point(model, state, index: int) -> np.ndarray:
-    J = model.num_joints
-    if index < J:
-        return state.translations[index]
-    s = index - J
-    p = int(model.end_site_parents[s])
-    return state.translations[p] + state.scales[p] * state.rotations[p] @ model.end_site_offsets[s]
-
-
-def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking unit vector a onto unit vector b."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    v = np.cross(a, b)
-    c = float(a @ b)
-    if c < -1 + 1e-9:  # opposite: rotate by pi about any axis orthogonal to a
-        axis = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(a, [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + k + k @ k / (1 + c)
-
-
-def _aim(model, params: Params, joint: int, target_point: int, direction: np.ndarray) -> None:
-    """Set ``params.pose[joint]`` so that the segment joint -> target point points along ``direction``."""
-    p = params.copy()
-    p.pose[joint] = 0.0
-    state = model.skeleton(p)
-    d = _point(model, state, target_point) - state.translations[joint]
-    if np.linalg.norm(d) < 1e-9:
-        return
-    frame = state.rotations[joint]  # world rotation of the joint with its own rotation zeroed
-    q = _swing(frame.T @ d, frame.T @ np.asarray(direction, dtype=np.float64))
-    params.pose[joint] = matrix_to_euler_xyz(q)
-
-
-POSE_PRESETS = ("REST", "A_POSE", "T_POSE", "DEMO")
-
-
-def pose_preset(model, params: Params | None, kind: str) -> np.ndarray:
-    """Pose (J, 3) for a preset on the skeleton shaped by ``params`` (only skeleton latents and
-    attributes matter; the current pose and global transform are ignored).
-
-    * ``REST``: all zero, the model's template pose.
-    * ``T_POSE``: upper arm, forearm and hand of both arms straight and horizontal, pointing sideways.
-    * ``A_POSE``: the same, 45° below horizontal.
-    * ``DEMO``: a relaxed stance for previews (A-pose-like arms with bent elbows, weight on one leg,
-      head turned), built from the joints it can find by name.
-    """
-    kind = kind.upper()
-    if kind not in POSE_PRESETS:
-        raise ValueError(f"unknown pose preset {kind!r} (expected one of {', '.join(POSE_PRESETS)})")
-    p = (params or Params()).resolved(model)
-    p.pose[:] = 0.0
-    p.global_rotation[:] = 0.0
-    p.global_translation[:] = 0.0
-    if kind == "REST":
-        return p.pose
-    rest_state = model.skeleton(p)
-    down = {"T_POSE": 0.0, "A_POSE": 45.0, "DEMO": 62.0}[kind]
-    for chain in arm_chains(model):
-        sign = 1.0 if rest_state.translations[chain.hand, 0] >= rest_state.translations[chain.upper, 0] else -1.0
-        a = np.radians(down)
-        u = np.array([sign * np.cos(a), 0.0, -np.sin(a)])
-        _aim(model, p, chain.upper, chain.lower, u)
-        if kind == "DEMO":  # forearms forward, the left one more (a relaxed, asymmetric stance)
-            fwd = 1.0 if chain.side == "L" else 0.45
-            u2 = np.array([sign * np.cos(a) * 0.7, -fwd, -np.sin(a) * 0.9])
-            _aim(model, p, chain.lower, chain.hand, u2 / np.linalg.norm(u2))
-        else:
-            _aim(model, p, chain.lower, chain.hand, u)
-            if chain.hand_tip >= 0:
-                _aim(model, p, chain.hand, chain.hand_tip, u)
-    if kind == "DEMO":
-        _demo_extras(model, p)
-    return p.pose
-
-
-def _demo_extras(model, p: Params) -> None:
-    names = model.joint_names
-
-    def find(words: tuple[str, ...], side: str, exclude: tuple[str, ...] = ("twist",)) -> int:
-        return _first(model, words, side, exclude)
-
-    # frames convention (docs/skeleton.md): +X rotation = flexion for hinges; Y = along the bone
-    for side, hip_flex, knee_flex in (("L", 0.30, 0.55), ("R", -0.05, 0.08)):
-        hip = find(("hip", "thigh", "upleg", "upperleg"), side)
-        knee = find(("knee", "lowleg", "lowerleg"), side)
-        if hip >= 0:
-            p.pose[hip, 0] += hip_flex
-        if knee >= 0:
-            p.pose[knee, 0] += knee_flex
-    head = find(("head",), "")
-    if head >= 0:
-        p.pose[head, 1] += 0.35
-        p.pose[head, 0] += 0.08
-    spines = [j for j, n in enumerate(names) if "spine" in name_tokens(n) or "chest" in name_tokens(n)]
-    for j in spines:  # a slight torso twist towards the raised knee
-        p.pose[j, 1] += -0.12 / max(len(spines), 1)
-    for j, n in enumerate(names):
-        t = set(name_tokens(n))
-        if t & {"index", "middle", "ring", "pinky"} and not t & {"meta", "metacarpal"}:
-            p.pose[j, 0] += 0.25

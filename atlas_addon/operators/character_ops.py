@@ -4,8 +4,8 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import api, character
-from ..core import rigplan as rp
 from ..core.errors import AtlasError
+from ..core.naming import expression_group
 from .base import AtlasOperatorMixin
 
 
@@ -136,7 +136,7 @@ class ATLAS_OT_reset_params(AtlasOperatorMixin, bpy.types.Operator):
             if self.group == "ATTRIBUTE_GROUP":
                 items = [it for it in a.attributes if it.group == self.name]
             else:
-                items = [it for it in a.expression if rp.expression_group(it.name) == self.name]
+                items = [it for it in a.expression if expression_group(it.name) == self.name]
             if not items:
                 raise AtlasError(f"no parameters in group '{self.name}'")
             for it in items:

@@ -4,11 +4,11 @@ hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_
 
 import bpy
 
-from .. import character
+from .. import character, preferences
 from ..bridge import armature_io
 from ..core import Params
-from ..core import rigplan as rp
 from ..core.measure import measure
+from ..core.naming import expression_group
 from ..log import get_logger, log_once
 
 log = get_logger(__name__)
@@ -16,13 +16,7 @@ log = get_logger(__name__)
 DEFAULT_SHAPE_SLIDERS = 10
 
 
-def clear_caches() -> None:
-    pass  # measurement caches live in core.measure (keyed by model); nothing per object here
-
-
 def _prefs():
-    from .. import preferences
-
     return preferences.get_preferences()
 
 
@@ -201,7 +195,7 @@ class ATLAS_PT_face(_CharacterPanel, bpy.types.Panel):
         op.group = "EXPRESSION"
         by_group: dict[str, list] = {}
         for item in a.expression:
-            by_group.setdefault(rp.expression_group(item.name), []).append(item)
+            by_group.setdefault(expression_group(item.name), []).append(item)
         for ui in a.expression_groups_ui:
             items = by_group.get(ui.name, [])
             box = _group_box(layout, ui, ui.name, len(items), "EXPRESSION_GROUP")

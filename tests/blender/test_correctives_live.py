@@ -7,8 +7,7 @@ import pytest
 from atlas_bpy_helpers import random_params
 
 from atlas_addon import api, character
-from atlas_addon.core import Params
-from atlas_addon.core import rigplan as rp
+from atlas_addon.core import Params, naming
 from atlas_addon.core.posing import local_rotations
 from atlas_addon.core.rotation import matrix_to_euler_xyz
 from atlas_addon.drivers.correctives import bake, evaluator
@@ -293,11 +292,11 @@ def test_fast_nodes_sink_by_default_and_duplicates_repair(corr_model_path, model
     assert body.modifiers[0].name == corrective_sink.MODIFIER  # before the Armature modifier
     api.set_params(rig, random_params(model, rng))
     _update()
-    key_kb = body.data.shape_keys.key_blocks[rp.CORRECTIVE_KEY]
+    key_kb = body.data.shape_keys.key_blocks[naming.CORRECTIVE_KEY]
     a = np.empty(len(body.data.vertices) * 3, np.float32)
     key_kb.points.foreach_get("co", a)
     b = np.empty_like(a)
-    body.data.shape_keys.key_blocks[rp.BASIS_KEY].points.foreach_get("co", b)
+    body.data.shape_keys.key_blocks[naming.BASIS_KEY].points.foreach_get("co", b)
     assert np.all(a == b)  # the shape-key sink is idle
     # Shift+D: the copy must not show the original's correctives; it falls back, then repairs
     for o in bpy.context.view_layer.objects:

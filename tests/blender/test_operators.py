@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from atlas_addon import api, character
-from atlas_addon.core import rigplan as rp
+from atlas_addon.core import naming, posing
 from atlas_addon.operators import base as op_base
 from atlas_addon.operators.character_ops import OPERATOR_CLASSES
 
@@ -118,7 +118,7 @@ def test_reset_groups(test_model_path, rng):
     p = api.get_params(rig)
     in_group = np.array([it.group == group for it in rig.atlas.attributes])
     assert not p.skeletal_attributes[in_group].any() and p.skeletal_attributes[~in_group].any()
-    egroup = rp.expression_group(rig.atlas.expression[0].name)
+    egroup = naming.expression_group(rig.atlas.expression[0].name)
     assert bpy.ops.atlas.reset_params(group="EXPRESSION_GROUP", name=egroup) == {"FINISHED"}
     for kind, field in (
         ("SHAPE", "shape"),
@@ -143,13 +143,13 @@ def test_pose_presets_in_blender(test_model_path):
     rig.location = (1.0, 2.0, 0.0)
     assert bpy.ops.atlas.pose_preset(kind="T_POSE") == {"FINISHED"}
     mats = api.evaluated_joint_matrices(rig)
-    for chain in rp.arm_chains(model):
+    for chain in posing.arm_chains(model):
         d = mats[chain.lower, :3, 3] - mats[chain.upper, :3, 3]
         assert abs(d[2]) < 1e-5 * np.linalg.norm(d) + 1e-6 and abs(d[1]) < 1e-5  # horizontal, sideways
     assert tuple(rig.location) == (1.0, 2.0, 0.0)  # pose presets keep the transform
     assert bpy.ops.atlas.pose_preset(kind="A_POSE") == {"FINISHED"}
     mats = api.evaluated_joint_matrices(rig)
-    chain = rp.arm_chains(model)[0]
+    chain = posing.arm_chains(model)[0]
     d = mats[chain.hand, :3, 3] - mats[chain.lower, :3, 3]
     assert np.degrees(np.arcsin(-d[2] / np.linalg.norm(d))) == pytest.approx(45.0, abs=1e-3)
     assert bpy.ops.atlas.pose_preset(kind="DEMO") == {"FINISHED"}

@@ -5,6 +5,7 @@ import numpy as np
 
 from atlas_addon import api, character
 from atlas_addon.bridge import mesh_io
+from atlas_addon.core import naming
 from atlas_addon.core import rigplan as rp
 
 
@@ -27,7 +28,7 @@ def test_armature(model_path, model):
         assert not b.use_connect and b.inherit_scale == "FULL" and b.use_deform and b.use_local_location
         assert [c.name for c in b.collections] == [spec.collection]
         assert rig.pose.bones[spec.name].rotation_mode == "XYZ"
-    assert {c.name for c in arm.collections_all} <= set(rp.BONE_COLLECTIONS)
+    assert {c.name for c in arm.collections_all} <= set(naming.BONE_COLLECTIONS)
     assert rig.rotation_mode == "XYZ"
     assert rig.atlas.role == "RIG" and rig.atlas.fingerprint == plan.fingerprint
 
@@ -79,11 +80,11 @@ def test_shape_keys(model_path, model):
         assert (kb.slider_min, kb.slider_max) == (spec.slider_min, spec.slider_max)
         co = mesh_io.read_shape_key_coordinates(body.data, spec.name)
         np.testing.assert_allclose(co, rp.shape_key_coordinates(model, spec), atol=1e-6)
-    corr = kbs[rp.CORRECTIVE_KEY]
+    corr = kbs[naming.CORRECTIVE_KEY]
     assert corr.value == 1.0 and corr.lock_shape
     np.testing.assert_array_equal(
-        mesh_io.read_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY),
-        mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY),
+        mesh_io.read_shape_key_coordinates(body.data, naming.CORRECTIVE_KEY),
+        mesh_io.read_shape_key_coordinates(body.data, naming.BASIS_KEY),
     )
     assert corr.mute == (not model.has_correctives)
 

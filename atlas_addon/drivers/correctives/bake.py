@@ -19,7 +19,7 @@ import numpy as np
 from ... import character
 from ...bridge import anim_io
 from ...bridge import corrective_io as cio
-from ...core import rigplan as rp
+from ...core import naming
 from ...core.errors import AtlasError
 from ...log import get_logger
 from . import evaluator
@@ -42,7 +42,7 @@ def _body_key(rig):
     body = character.body_of(rig)
     if body is None or body.data.shape_keys is None:
         raise AtlasError(f"'{rig.name}' has no body mesh with shape keys")
-    if rp.CORRECTIVE_KEY not in body.data.shape_keys.key_blocks:
+    if naming.CORRECTIVE_KEY not in body.data.shape_keys.key_blocks:
         raise AtlasError(f"'{rig.name}' has no corrective shape key")
     if not rig.atlas.has_correctives:
         raise AtlasError(f"the model of '{rig.name}' has no pose correctives")
@@ -92,7 +92,7 @@ def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[
     frames = list(range(int(frame_start), int(frame_end) + 1, max(1, int(step))))
     keep_frame = (scene.frame_current, scene.frame_subframe)
     result = BakeResult()
-    basis = cio.read_key_coordinates(key.key_blocks[rp.BASIS_KEY])
+    basis = cio.read_key_coordinates(key.key_blocks[naming.BASIS_KEY])
     prev_delta: np.ndarray | None = None
     prev_kb = None
     assignments: list[tuple[int, object]] = []  # (frame, key block or None)

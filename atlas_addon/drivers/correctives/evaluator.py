@@ -30,7 +30,7 @@ from bpy.app.handlers import persistent
 from ... import character
 from ...bridge import anim_io
 from ...bridge import corrective_io as cio
-from ...core import rigplan as rp
+from ...core import naming
 from ...core.live import LiveCorrectives
 from ...core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
 from ...log import get_logger, log_once
@@ -121,8 +121,8 @@ def _entry(rig):
     if body is None or body.data.shape_keys is None:
         return None
     key = body.data.shape_keys
-    kb = key.key_blocks.get(rp.CORRECTIVE_KEY)
-    basis = key.key_blocks.get(rp.BASIS_KEY)
+    kb = key.key_blocks.get(naming.CORRECTIVE_KEY)
+    basis = key.key_blocks.get(naming.BASIS_KEY)
     if kb is None or basis is None:
         return None
     uid = rig.session_uid

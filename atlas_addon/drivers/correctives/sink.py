@@ -24,7 +24,7 @@ import numpy as np
 
 from ... import character
 from ...bridge import corrective_io as cio
-from ...core import rigplan as rp
+from ...core import naming
 from ...log import get_logger
 
 log = get_logger(__name__)
@@ -154,9 +154,9 @@ def ensure(rig) -> bool:
 
 def zero_shape_key(body) -> None:
     key = body.data.shape_keys
-    if key is not None and rp.CORRECTIVE_KEY in key.key_blocks and rp.BASIS_KEY in key.key_blocks:
-        basis = cio.read_key_coordinates(key.key_blocks[rp.BASIS_KEY])
-        cio.write_key_coordinates(key, key.key_blocks[rp.CORRECTIVE_KEY], basis)
+    if key is not None and naming.CORRECTIVE_KEY in key.key_blocks and naming.BASIS_KEY in key.key_blocks:
+        basis = cio.read_key_coordinates(key.key_blocks[naming.BASIS_KEY])
+        cio.write_key_coordinates(key, key.key_blocks[naming.CORRECTIVE_KEY], basis)
 
 
 def write_nodes(helper, flat: np.ndarray) -> None:
