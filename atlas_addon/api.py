@@ -157,26 +157,12 @@ def set_params(armature, params: Params | dict, pose: bool = True, transform: bo
     character.set_params(_rig(armature), params, pose=pose, transform=transform)
 
 
-def reset_params(armature, groups=("shape", "expression", "skeleton", "attributes", "pose")) -> None:
-    rig = _rig(armature)
-    p = character.get_params(rig)
-    for g in groups:
-        if g == "shape":
-            p.shape[:] = 0
-        elif g == "expression":
-            p.expression[:] = 0
-        elif g == "skeleton":
-            p.skeleton[:] = 0
-        elif g == "attributes":
-            p.skeletal_attributes[:] = 0
-        elif g == "pose":
-            p.pose[:] = 0
-        elif g == "transform":
-            p.global_rotation[:] = 0
-            p.global_translation[:] = 0
-        else:
-            raise ValueError(f"unknown parameter group {g!r}")
-    character.set_params(rig, p)
+def reset_params(
+    armature, groups=("shape", "expression", "skeleton", "attributes", "pose"), subgroup: str = ""
+) -> None:
+    """Zero parameter groups (shape, expression, skeleton, attributes, pose, transform); ``subgroup``
+    limits expression/attributes to one UI group. Unknown groups raise :class:`ParamsError`."""
+    character.reset_params(_rig(armature), groups, subgroup)
 
 
 def evaluated_vertices(armature, depsgraph=None, world: bool = True) -> np.ndarray:

@@ -9,10 +9,11 @@ import bpy
 import numpy as np
 
 from . import preferences
-from .bridge import armature_io, mesh_io
-from .core import Params, load_model, naming, ranges
+from .bridge import armature_io
+from .core import Params, caches, load_model, naming, ranges
 from .core import rigplan as rp
-from .core.errors import AtlasModelError
+from .core.errors import AtlasError, AtlasModelError, ParamsError
+from .core.kinds import IDENTITY_GROUPS, ParamGroup, Role
 from .core.rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
 from .log import get_logger, log_once
 
@@ -29,6 +30,7 @@ __all__ = [
     "iter_rigs",
     "model_for",
     "preset_names_for",
+    "reset_params",
     "resolve_model",
     "rig_of",
     "set_params",
@@ -36,7 +38,7 @@ __all__ = [
 
 
 def is_rig(obj) -> bool:
-    return obj is not None and obj.type == "ARMATURE" and obj.atlas.role == "RIG"
+    return obj is not None and obj.type == "ARMATURE" and obj.atlas.role == Role.RIG
 
 
 def rig_of(obj):
@@ -45,7 +47,7 @@ def rig_of(obj):
         return None
     if is_rig(obj):
         return obj
-    if obj.atlas.role == "BODY" and is_rig(obj.parent):
+    if obj.atlas.role == Role.BODY and is_rig(obj.parent):
         return obj.parent
     return None
 
@@ -64,7 +66,7 @@ def body_of(rig):
     if body is not None and body.type == "MESH" and body.parent == rig:
         return body
     for child in rig.children:
-        if child.type == "MESH" and child.atlas.role == "BODY":
+        if child.type == "MESH" and child.atlas.role == Role.BODY:
             return child
     return None
 
@@ -90,16 +92,15 @@ def model_for(rig):
     return resolve_model(rig.atlas.model_path)
 
 
-_FINGERPRINTS: dict[int, tuple[object, str]] = {}
+_FINGERPRINTS = caches.model_cache("rig_fingerprints", "rigplan.rig_fingerprint of each model")
 
 
 def model_fingerprint(model) -> str:
     """:func:`rig_fingerprint` of a model, cached per model object."""
-    hit = _FINGERPRINTS.get(id(model))
-    if hit is None or hit[0] is not model:
-        hit = (model, rp.rig_fingerprint(model))
-        _FINGERPRINTS[id(model)] = hit
-    return hit[1]
+    fp = _FINGERPRINTS.get(model)
+    if fp is None:
+        fp = _FINGERPRINTS[model] = rp.rig_fingerprint(model)
+    return fp
 
 
 def fingerprint_mismatch(rig, model) -> bool:
@@ -116,14 +117,17 @@ def preset_names_for(path: str) -> list[str]:
         return []
 
 
-_ORDER_CACHE: dict[int, tuple[tuple[str, ...], np.ndarray]] = {}
+_ORDER_CACHE = caches.cache(
+    "bone_orders", caches.Lifetime.BLEND, "joint index of each pose bone, by rig session_uid (signature: bone names)"
+)
 
 
 def bone_order(rig, model) -> np.ndarray:
+    """``order[k]`` = the joint of ``rig.pose.bones[k]`` (cached; checked against the bone names)."""
     names = tuple(pb.name for pb in rig.pose.bones)
-    key = rig.as_pointer()
+    key = rig.session_uid
     hit = _ORDER_CACHE.get(key)
-    if hit is not None and hit[0] == names:
+    if hit is not None and hit[0] == names and hit[2] is model:
         return hit[1]
     if len(names) != model.num_joints:
         raise AtlasModelError(f"'{rig.name}' has {len(names)} bones but its model has {model.num_joints} joints")
@@ -131,13 +135,8 @@ def bone_order(rig, model) -> np.ndarray:
         order = armature_io.bone_order(rig, model.joint_names)
     except KeyError as exc:
         raise AtlasModelError(f"'{rig.name}' has a bone the model does not know: {exc}") from None
-    _ORDER_CACHE[key] = (names, order)
+    _ORDER_CACHE[key] = (names, order, model)
     return order
-
-
-def clear_caches() -> None:
-    _ORDER_CACHE.clear()
-    _FINGERPRINTS.clear()
 
 
 def _check_sizes(rig, model) -> None:
@@ -229,6 +228,52 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
         body.data.shape_keys.update_tag()
 
 
+def reset_params(rig, groups, subgroup: str = "", model=None) -> None:
+    """Zero groups of a character's parameters (:class:`~atlas_addon.core.kinds.ParamGroup` values:
+    shape, expression, skeleton, attributes, pose, transform): the one place a reset is done, for
+    the API, the operators and the panels' per-group buttons.
+
+    ``subgroup`` limits ``expression`` to one expression group (Face panel) and ``attributes`` to
+    one attribute group (Skeleton panel); naming a subgroup without such parameters is an error.
+    Only what is reset is written (a shape reset leaves the pose bones and their rotation modes
+    alone). Resetting part of the identity (shape, skeleton, attributes) clears the stored preset
+    name: the preset no longer describes the body.
+    """
+    try:
+        wanted = [ParamGroup(g) for g in groups]
+    except ValueError as exc:
+        known = ", ".join(ParamGroup)
+        raise ParamsError(f"unknown parameter group: {exc} (groups: {known})") from None
+    model = model or model_for(rig)
+    p = get_params(rig, model)
+    a = rig.atlas
+    masks: dict[ParamGroup, np.ndarray] = {}
+    if subgroup:
+        masks = {
+            ParamGroup.EXPRESSION: np.array([naming.expression_group(it.name) == subgroup for it in a.expression]),
+            ParamGroup.ATTRIBUTES: np.array([it.group == subgroup for it in a.attributes]),
+        }
+        if not any(masks[g].any() for g in wanted if g in masks):
+            raise AtlasError(f"no parameters in group '{subgroup}'")
+    fields = {
+        ParamGroup.SHAPE: (p.shape,),
+        ParamGroup.EXPRESSION: (p.expression,),
+        ParamGroup.SKELETON: (p.skeleton,),
+        ParamGroup.ATTRIBUTES: (p.skeletal_attributes,),
+        ParamGroup.POSE: (p.pose,),
+        ParamGroup.TRANSFORM: (p.global_rotation, p.global_translation),
+    }
+    for g in wanted:
+        for vec in fields[g]:
+            if g in masks:
+                vec[masks[g]] = 0.0
+            else:
+                vec[...] = 0.0
+    set_params(rig, p, model, pose=ParamGroup.POSE in wanted, transform=ParamGroup.TRANSFORM in wanted)
+    if any(g in IDENTITY_GROUPS for g in wanted):
+        a.preset = ""
+
+
 def apply_corrective_flag(rig) -> None:
     """Mute/unmute the corrective shape key from ``atlas.correctives`` (the evaluator also reads it)."""
     if not is_rig(rig):
@@ -240,20 +285,3 @@ def apply_corrective_flag(rig) -> None:
     if kb is not None:
         kb.mute = not (rig.atlas.correctives and rig.atlas.has_correctives)
         body.data.shape_keys.update_tag()
-
-
-def corrective_key(rig):
-    """The corrective shape key of a character (hook for the live-corrective evaluator), or None."""
-    body = body_of(rig)
-    if body is None or body.data.shape_keys is None:
-        return None
-    return body.data.shape_keys.key_blocks.get(naming.CORRECTIVE_KEY)
-
-
-def write_corrective_offsets(rig, offsets: np.ndarray, model=None) -> None:
-    """Set the corrective key to Basis + ``offsets`` (V, 3) (the live-corrective evaluator's write)."""
-    body = body_of(rig)
-    if body is None:
-        raise AtlasModelError(f"'{rig.name}' has no body mesh")
-    basis = mesh_io.read_shape_key_coordinates(body.data, naming.BASIS_KEY)
-    mesh_io.write_shape_key_coordinates(body.data, naming.CORRECTIVE_KEY, basis + np.asarray(offsets, dtype=np.float32))

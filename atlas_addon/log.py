@@ -3,17 +3,19 @@
 ``get_logger(__name__)`` returns a standard logger under the ``atlas`` hierarchy. ``ReportBuffer``
 collects warnings/errors emitted while it is active so an operator can replay them through
 ``self.report()`` without the core ever knowing about operators. ``log_once`` keeps handlers from
-flooding the console with the same failure every frame.
+flooding the console with the same failure every frame. ``echo`` shows progress records on the
+console for one long job (a ``verbose=True`` call) when the application configured no logging.
 """
 
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["ReportBuffer", "capture_reports", "get_logger", "log_once", "reset_log_once"]
+__all__ = ["ReportBuffer", "capture_reports", "echo", "get_logger", "log_once", "reset_log_once"]
 
 _ROOT = "atlas"
 
@@ -48,6 +50,29 @@ def capture_reports(level: int = logging.WARNING) -> Iterator[ReportBuffer]:
         yield buf
     finally:
         root.removeHandler(buf)
+
+
+@contextmanager
+def echo(level: int = logging.INFO, stream=None) -> Iterator[None]:
+    """While active, records of the ``atlas`` loggers at ``level`` and above are printed to ``stream``
+    (stdout) — unless the application configured logging itself (a handler on the root or the
+    ``atlas`` logger), which then decides what is shown."""
+    root = logging.getLogger(_ROOT)
+    if logging.getLogger().handlers or any(not isinstance(h, ReportBuffer) for h in root.handlers):
+        yield
+        return
+    handler = logging.StreamHandler(stream or sys.stdout)
+    handler.setFormatter(logging.Formatter("[atlas] %(message)s"))
+    handler.setLevel(level)
+    old = root.level
+    root.addHandler(handler)
+    if root.getEffectiveLevel() > level:
+        root.setLevel(level)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(old)
 
 
 _ONCE: set[tuple[str, str]] = set()

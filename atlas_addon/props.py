@@ -22,7 +22,8 @@ from bpy.props import (
 )
 
 from . import character
-from .core import ranges
+from .core import caches, ranges
+from .core.kinds import CorrectiveTarget, Role
 from .drivers.correctives import evaluator
 
 
@@ -108,14 +109,14 @@ def _on_correctives(self, context):
 
 
 ROLE_ITEMS = [
-    ("NONE", "None", "Not part of an ATLAS character"),
-    ("RIG", "Rig", "The armature of an ATLAS character (holds its parameters)"),
-    ("BODY", "Body", "The body mesh of an ATLAS character"),
+    (Role.NONE, "None", "Not part of an ATLAS character"),
+    (Role.RIG, "Rig", "The armature of an ATLAS character (holds its parameters)"),
+    (Role.BODY, "Body", "The body mesh of an ATLAS character"),
 ]
 
 
 class ATLAS_PG_character(bpy.types.PropertyGroup):
-    role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
+    role: EnumProperty(name="Role", items=ROLE_ITEMS, default=Role.NONE)
     model_path: StringProperty(
         name="Model File",
         subtype="FILE_PATH",
@@ -136,16 +137,16 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
     has_correctives: BoolProperty(name="Has Correctives", default=False, description="The model ships pose correctives")
     corrective_target: EnumProperty(
         name="Corrective Target",
-        default="NODES",
+        default=CorrectiveTarget.NODES,
         update=_on_corrective_target,
         items=[
             (
-                "NODES",
+                CorrectiveTarget.NODES,
                 "Geometry Nodes",
                 "Fast: offsets in a hidden helper mesh, added by the body's first modifier (+0.1 ms per update)",
             ),
             (
-                "SHAPE_KEY",
+                CorrectiveTarget.SHAPE_KEY,
                 "Shape Key",
                 (
                     "Rewrite the body's ATLAS_corrective shape key (Blender re-copies every "
@@ -174,7 +175,10 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
     expression_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
 
 
-_PRESET_ITEMS: dict[str, list] = {}
+# Blender requires a reference to dynamic enum items for as long as they are shown
+_PRESET_ITEMS = caches.cache(
+    "preset_enum_items", caches.Lifetime.BLEND, "Create panel preset items by model path ('//' is per file)"
+)
 
 
 def _preset_items(self, context):
@@ -186,7 +190,7 @@ def _preset_items(self, context):
         # androgynous mean; the mean body stays available
         items = [(n, n.replace("_", " ").title(), f"Preset '{n}'") for n in names]
         items.append(("NONE", "Mean Body", "The model's mean body (all parameters zero)"))
-        _PRESET_ITEMS[path] = items  # keep a reference: Blender requires it for dynamic enums
+        _PRESET_ITEMS[path] = items
     return items
 
 

@@ -2,12 +2,15 @@
 
 ``register()`` registers :data:`CLASSES` in order (PropertyGroups → preferences → operators →
 panels), adds the pointer properties and the persistent handlers; ``unregister()`` is its exact
-reverse. Register → unregister → register in one process leaves nothing behind (tested).
+reverse and drops every runtime cache. Register → unregister → register in one process leaves
+nothing behind (tested). :func:`on_reset` is the only handler that clears caches
+(:mod:`atlas_addon.core.caches`: BLEND caches on load, undo and redo).
 """
 
 import bpy
 
-from . import character, operators, preferences, props, ui
+from . import operators, preferences, props, ui
+from .core import caches
 from .drivers.correctives import evaluator
 from .log import get_logger
 
@@ -27,17 +30,17 @@ POINTERS = (
 
 
 @bpy.app.handlers.persistent
-def _on_load_post(*_args):
-    """After a file load: drop runtime caches keyed by object pointers (cheap, never raises)."""
+def on_reset(*_args):
+    """load_pre / load_post / undo_post / redo_post: drop the BLEND caches, whose entries may describe
+    replaced datablocks (cheap, never raises)."""
     try:
-        character.clear_caches()
-        props.clear_preset_cache()
+        caches.clear(caches.Lifetime.BLEND)
     except Exception:
-        log.exception("ATLAS load_post handler failed")
+        log.exception("ATLAS cache reset failed")
 
 
 HANDLERS = (
-    (bpy.app.handlers.load_post, _on_load_post),
+    *((getattr(bpy.app.handlers, name), on_reset) for name in ("load_pre", "load_post", "undo_post", "redo_post")),
     # live pose correctives (atlas_addon/drivers/correctives/evaluator.py)
     *((getattr(bpy.app.handlers, name), fn) for name, fn in evaluator.HANDLERS),
 )
@@ -72,6 +75,5 @@ def unregister() -> None:
             delattr(owner, attr)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
-    character.clear_caches()
-    evaluator.clear()
+    caches.clear()
     _registered = False

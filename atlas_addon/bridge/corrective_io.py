@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .mesh_io import key_points
+
 __all__ = [
     "key_points",
     "read_bone_matrices",
@@ -20,11 +22,6 @@ __all__ = [
     "write_key_coordinates",
     "write_point_vectors",
 ]
-
-
-def key_points(kb):
-    """Coordinates collection of a shape key (``points`` on Blender 5.0+, else ``data``)."""
-    return kb.points if hasattr(kb, "points") else kb.data
 
 
 def read_key_coordinates(kb, out: np.ndarray | None = None) -> np.ndarray:

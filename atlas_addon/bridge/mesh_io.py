@@ -16,11 +16,9 @@ __all__ = [
     "add_shape_keys",
     "create_mesh",
     "evaluated_vertices",
-    "read_key_values",
+    "key_points",
     "read_shape_key_coordinates",
     "set_vertex_groups",
-    "write_key_values",
-    "write_shape_key_coordinates",
 ]
 
 
@@ -32,7 +30,7 @@ def _i32(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int32).reshape(-1)
 
 
-def _key_points(kb):
+def key_points(kb):
     """Coordinates collection of a shape key: ``points`` (Blender 5.0+, a fast bulk path:
     0.035 ms vs 1.76 ms for ``data`` at 13.9k vertices) or ``data`` on older versions."""
     return kb.points if hasattr(kb, "points") else kb.data
@@ -81,7 +79,7 @@ def add_shape_keys(obj: bpy.types.Object, specs, coordinates) -> list[bpy.types.
         kb.slider_max = spec.slider_max
         co = coordinates(spec)
         if co is not None:
-            _key_points(kb).foreach_set("co", _f32(co))
+            key_points(kb).foreach_set("co", _f32(co))
         kb.value = spec.value
         kb.lock_shape = bool(spec.lock_shape)
         keys.append(kb)
@@ -92,32 +90,12 @@ def add_shape_keys(obj: bpy.types.Object, specs, coordinates) -> list[bpy.types.
     return keys
 
 
-def write_shape_key_coordinates(mesh: bpy.types.Mesh, name: str, coordinates: np.ndarray) -> None:
-    """Overwrite one shape key's absolute coordinates (the corrective evaluator's write path)."""
-    kb = mesh.shape_keys.key_blocks[name]
-    _key_points(kb).foreach_set("co", _f32(coordinates))
-    mesh.shape_keys.update_tag()  # without it evaluation silently keeps the old data
-    mesh.update()
-
-
 def read_shape_key_coordinates(mesh: bpy.types.Mesh, name: str) -> np.ndarray:
     kb = mesh.shape_keys.key_blocks[name]
-    pts = _key_points(kb)
+    pts = key_points(kb)
     out = np.empty(len(pts) * 3, dtype=np.float32)
     pts.foreach_get("co", out)
     return out.reshape(-1, 3)
-
-
-def write_key_values(mesh: bpy.types.Mesh, values: np.ndarray) -> None:
-    mesh.shape_keys.key_blocks.foreach_set("value", _f32(values))
-    mesh.shape_keys.update_tag()
-
-
-def read_key_values(mesh: bpy.types.Mesh) -> np.ndarray:
-    kbs = mesh.shape_keys.key_blocks
-    out = np.empty(len(kbs), dtype=np.float32)
-    kbs.foreach_get("value", out)
-    return out
 
 
 def set_vertex_groups(obj: bpy.types.Object, names, weights) -> None:

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kinds import DriverFunction, DriverKind, DriverOwner, KeyKind, ParamGroup, VariableSource
 from .rigplan import MeshSpec, plan_mesh
 
 __all__ = [
@@ -60,12 +61,12 @@ __all__ = [
     "variable_names",
 ]
 
-# Paths of the parameters on the armature object (props.py defines them).
+# Paths of the parameters on the armature object (props.py defines them), by parameter group.
 PARAM_PATHS = {
-    "shape": "atlas.shape[{i}].value",
-    "expression": "atlas.expression[{i}].value",
-    "skeleton": "atlas.skeleton[{i}].value",
-    "attribute": "atlas.attributes[{i}].value",
+    ParamGroup.SHAPE: "atlas.shape[{i}].value",
+    ParamGroup.EXPRESSION: "atlas.expression[{i}].value",
+    ParamGroup.SKELETON: "atlas.skeleton[{i}].value",
+    ParamGroup.ATTRIBUTES: "atlas.attributes[{i}].value",
 }
 PARTIAL_PROPERTY = "atlas_partial_{i}"
 ATTRIBUTE_PROPERTY = "atlas_attributes"  # (A,) array on the body's Key datablock: the skeletal attributes ℓ
@@ -79,11 +80,12 @@ _LN2 = math.log(2.0)
 
 @dataclass(frozen=True)
 class VariableSpec:
-    """A driver variable (``SINGLE_PROP``). ``source`` is ``"RIG"`` (the armature object) or
-    ``"KEY_DATA"`` (custom properties of the body's Key datablock: attributes, partial sums)."""
+    """A driver variable (``SINGLE_PROP``). ``source`` (:class:`~.kinds.VariableSource`) is ``RIG``
+    (the armature object) or ``KEY_DATA`` (custom properties of the body's Key datablock: attributes,
+    partial sums)."""
 
     name: str
-    source: str
+    source: VariableSource
     data_path: str
 
 
@@ -91,22 +93,23 @@ class VariableSpec:
 class DriverSpec:
     """One driven channel.
 
-    ``owner`` is ``"RIG"`` (armature object: pose bones), ``"KEY"`` (the body mesh's shape keys) or
-    ``"KEY_DATA"`` (custom properties of the body's Key: attributes, partial sums). ``index`` is the array
-    index (-1 = scalar).
+    ``owner`` (:class:`~.kinds.DriverOwner`) is ``RIG`` (armature object: pose bones), ``KEY`` (the
+    body mesh's shape keys) or ``KEY_DATA`` (custom properties of the body's Key: attributes, partial
+    sums). ``index`` is the array index (-1 = scalar).
     The channel's value is ``constant + Σ coefficients[i] · variables[i]``, passed through ``exp``
-    when ``function == "exp"``; ``expression`` is the same thing as Blender text.
+    when ``function`` is :attr:`~.kinds.DriverFunction.EXP`; ``expression`` is the same thing as
+    Blender text. ``kind`` (:class:`~.kinds.DriverKind`) says what the channel computes.
     """
 
-    owner: str
+    owner: DriverOwner
     data_path: str
     index: int
     expression: str
     variables: tuple[VariableSpec, ...]
     constant: float
     coefficients: tuple[float, ...]
-    function: str  # "linear" or "exp"
-    kind: str  # "shape", "expression", "attribute", "location", "scale", "partial"
+    function: DriverFunction
+    kind: DriverKind
     joint: int = -1
 
     @property
@@ -120,10 +123,10 @@ class DriverPlan:
     partial_properties: tuple[str, ...]  # scalar custom properties to create on the Key datablock
     array_properties: tuple[tuple[str, int], ...] = ()  # (name, length) array custom properties there
 
-    def of_kind(self, kind: str) -> list[DriverSpec]:
+    def of_kind(self, kind: DriverKind | str) -> list[DriverSpec]:
         return [d for d in self.drivers if d.kind == kind]
 
-    def find(self, owner: str, data_path: str, index: int = -1) -> DriverSpec:
+    def find(self, owner: DriverOwner | str, data_path: str, index: int = -1) -> DriverSpec:
         for d in self.drivers:
             if d.key == (owner, data_path, index):
                 return d
@@ -159,7 +162,9 @@ def _num(x: float, digits: int) -> str:
     return s
 
 
-def format_linear(constant: float, terms: list[tuple[float, str]], digits: int = 8, function: str = "linear") -> str:
+def format_linear(
+    constant: float, terms: list[tuple[float, str]], digits: int = 8, function: str = DriverFunction.LINEAR
+) -> str:
     """``c0+c1*a-c2*b...`` (optionally inside ``exp(...)``), compact."""
     parts: list[str] = []
     if constant != 0.0 or not terms:
@@ -175,13 +180,13 @@ def format_linear(constant: float, terms: list[tuple[float, str]], digits: int =
             t = "+" + t
         parts.append(t)
     body = "".join(parts) if parts else "0"
-    return f"exp({body})" if function == "exp" else body
+    return f"exp({body})" if function == DriverFunction.EXP else body
 
 
 def _rounding_error(constant: float, coefs: list[float], digits: int, function: str) -> float:
     rel = 0.5 * 10.0 ** (1 - digits)
     err = rel * (abs(constant) + 10.0 * sum(abs(c) for c in coefs))
-    return err if function == "linear" else err * 2.0  # exp: relative error of a scale near 1..2
+    return err if function == DriverFunction.LINEAR else err * 2.0  # exp: relative error of a scale near 1..2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -280,16 +285,16 @@ class _Builder:
 
     def channel(
         self,
-        owner: str,
+        owner: DriverOwner,
         path: str,
         index: int,
         constant: float,
-        terms: list[tuple[float, str, str]],
-        function: str,
-        kind: str,
+        terms: list[tuple[float, VariableSource, str]],
+        function: DriverFunction,
+        kind: DriverKind,
         joint: int = -1,
     ) -> None:
-        """terms: (coefficient, source "RIG"/"KEY_DATA", data path). Zero coefficients are dropped."""
+        """terms: (coefficient, variable source, data path). Zero coefficients are dropped."""
         terms = [(float(c), src, p) for c, src, p in terms if abs(c) > _ZERO]
         if abs(constant) <= _ZERO:
             constant = 0.0
@@ -317,12 +322,21 @@ class _Builder:
                 return
         # too long: split the terms into partial sums on the Key datablock
         chunk = 14
-        new_terms: list[tuple[str, str]] = []
+        new_terms: list[tuple[VariableSource, str]] = []
         for start in range(0, len(terms), chunk):
             prop = PARTIAL_PROPERTY.format(i=len(self.partials))
             self.partials.append(prop)
-            self.channel("KEY_DATA", f'["{prop}"]', -1, 0.0, terms[start : start + chunk], "linear", "partial", joint)
-            new_terms.append(("KEY_DATA", f'["{prop}"]'))
+            self.channel(
+                DriverOwner.KEY_DATA,
+                f'["{prop}"]',
+                -1,
+                0.0,
+                terms[start : start + chunk],
+                DriverFunction.LINEAR,
+                DriverKind.PARTIAL,
+                joint,
+            )
+            new_terms.append((VariableSource.KEY_DATA, f'["{prop}"]'))
         names = variable_names(len(new_terms))
         expr = format_linear(constant, [(1.0, n) for n in names], 8, function)
         self._add(
@@ -361,15 +375,15 @@ def plan_drivers(model, mesh_spec: MeshSpec | None = None) -> DriverPlan:
     b = _Builder()
     # --- shape keys
     for key in mesh_spec.shape_keys:
-        if key.kind in ("shape", "expression"):
+        if key.kind in (KeyKind.SHAPE, KeyKind.EXPRESSION):
             b.channel(
-                "KEY",
+                DriverOwner.KEY,
                 _key_path(key.name),
                 -1,
                 0.0,
-                [(1.0, "RIG", PARAM_PATHS[key.kind].format(i=key.index))],
-                "linear",
-                key.kind,
+                [(1.0, VariableSource.RIG, PARAM_PATHS[ParamGroup(key.kind)].format(i=key.index))],
+                DriverFunction.LINEAR,
+                DriverKind(key.kind),
             )
     J, A, K = model.num_joints, model.num_attributes, model.num_skeleton
     mean = np.asarray(model.skeleton_mean, dtype=np.float64)
@@ -381,9 +395,19 @@ def plan_drivers(model, mesh_spec: MeshSpec | None = None) -> DriverPlan:
     used = (np.abs(loc_coef).max(axis=(0, 1), initial=0.0) > _ZERO) | (np.abs(scale).max(axis=0, initial=0.0) > _ZERO)
     # --- level 1: ℓ_a = mean_a + Σ_k B_ka β_k + d_a on the Key datablock
     for a in np.nonzero(used)[0]:
-        terms = [(float(basis[k, a]), "RIG", PARAM_PATHS["skeleton"].format(i=k)) for k in range(K)]
-        terms.append((1.0, "RIG", PARAM_PATHS["attribute"].format(i=int(a))))
-        b.channel("KEY_DATA", f'["{ATTRIBUTE_PROPERTY}"]', int(a), float(mean[a]), terms, "linear", "attribute")
+        terms = [
+            (float(basis[k, a]), VariableSource.RIG, PARAM_PATHS[ParamGroup.SKELETON].format(i=k)) for k in range(K)
+        ]
+        terms.append((1.0, VariableSource.RIG, PARAM_PATHS[ParamGroup.ATTRIBUTES].format(i=int(a))))
+        b.channel(
+            DriverOwner.KEY_DATA,
+            f'["{ATTRIBUTE_PROPERTY}"]',
+            int(a),
+            float(mean[a]),
+            terms,
+            DriverFunction.LINEAR,
+            DriverKind.ATTRIBUTE,
+        )
     # --- level 2: bones from ℓ
     for j in range(J):
         name = model.joint_names[j]
@@ -391,14 +415,25 @@ def plan_drivers(model, mesh_spec: MeshSpec | None = None) -> DriverPlan:
             row = loc_coef[j, c]
             nz = np.nonzero(np.abs(row) > _ZERO)[0]
             if nz.size:
-                terms = [(float(row[a]), "KEY_DATA", attribute_path(int(a))) for a in nz]
-                b.channel("RIG", _bone_path(name, "location"), c, 0.0, terms, "linear", "location", j)
+                terms = [(float(row[a]), VariableSource.KEY_DATA, attribute_path(int(a))) for a in nz]
+                b.channel(
+                    DriverOwner.RIG,
+                    _bone_path(name, "location"),
+                    c,
+                    0.0,
+                    terms,
+                    DriverFunction.LINEAR,
+                    DriverKind.LOCATION,
+                    j,
+                )
         w = scale[j]
         nz = np.nonzero(np.abs(w) > _ZERO)[0]
         if nz.size:
-            terms = [(float(w[a]) * _LN2, "KEY_DATA", attribute_path(int(a))) for a in nz]
+            terms = [(float(w[a]) * _LN2, VariableSource.KEY_DATA, attribute_path(int(a))) for a in nz]
             for c in range(3):
-                b.channel("RIG", _bone_path(name, "scale"), c, 0.0, terms, "exp", "scale", j)
+                b.channel(
+                    DriverOwner.RIG, _bone_path(name, "scale"), c, 0.0, terms, DriverFunction.EXP, DriverKind.SCALE, j
+                )
     arrays = ((ATTRIBUTE_PROPERTY, A),) if used.any() else ()
     return DriverPlan(tuple(b.drivers), tuple(b.partials), arrays)
 
@@ -419,18 +454,20 @@ def evaluate_plan(plan: DriverPlan, values: dict[str, float], use_expressions: b
     the expression text is evaluated (checking the printed form); otherwise the recorded coefficients."""
     out: dict[tuple, float] = {}
     data_values: dict[str, float] = {}
-    rank = {"partial": 0, "attribute": 1}
-    ordered = sorted(plan.drivers, key=lambda d: rank.get(d.kind, 2) if d.owner == "KEY_DATA" else 3)
+    rank = {DriverKind.PARTIAL: 0, DriverKind.ATTRIBUTE: 1}
+    ordered = sorted(plan.drivers, key=lambda d: rank.get(d.kind, 2) if d.owner == DriverOwner.KEY_DATA else 3)
     for d in ordered:
         vals = {}
         for v in d.variables:
-            vals[v.name] = data_values[v.data_path] if v.source == "KEY_DATA" else values.get(v.data_path, 0.0)
+            vals[v.name] = (
+                data_values[v.data_path] if v.source == VariableSource.KEY_DATA else values.get(v.data_path, 0.0)
+            )
         if use_expressions:
             x = evaluate_expression(d.expression, vals)
         else:
             lin = d.constant + sum(c * vals[v.name] for c, v in zip(d.coefficients, d.variables))
-            x = math.exp(lin) if d.function == "exp" else lin
-        if d.owner == "KEY_DATA":
+            x = math.exp(lin) if d.function == DriverFunction.EXP else lin
+        if d.owner == DriverOwner.KEY_DATA:
             data_values[_output_path(d)] = x
         out[d.key] = x
     return out

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from . import caches
 from .naming import joint_region, joint_side, name_tokens
 from .params import Params
 from .posing import arm_chains
@@ -182,14 +183,13 @@ class Measurer:
         return res
 
 
-_MEASURERS: dict[int, Measurer] = {}
+_MEASURERS = caches.model_cache("measurers", "a Measurer (landmarks, calibration, results) per model")
 
 
 def measure(model, params: Params | None = None) -> Measurements:
     """Measurements of ``params`` on ``model`` (a :class:`Measurer` is kept per model object)."""
-    key = id(model)
-    m = _MEASURERS.get(key)
-    if m is None or m.model is not model:
+    m = _MEASURERS.get(model)
+    if m is None:
         m = Measurer(model)
-        _MEASURERS[key] = m
+        _MEASURERS[model] = m
     return m.measure(params)

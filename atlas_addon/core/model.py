@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from . import caches
 from . import model_format as fmt
 from .correctives import CorrectiveNetwork
 from .errors import AtlasModelError, DefaultModelMissingError, ModelFormatError
@@ -137,7 +138,6 @@ class Model:
         self.end_site_offsets = np.asarray(a.get("end_site_offsets", np.zeros((0, 3))), dtype=np.float64)
         self.preset_names: list[str] = list(metadata.get("preset_names", []))
         self.lod_names: list[str] = list(metadata.get("lod_names", []))
-        self._lock = threading.Lock()
 
     @property
     def dense_skin_weights(self) -> np.ndarray:
@@ -149,8 +149,6 @@ class Model:
             np.add.at(dense, (rows, self.skin_indices.reshape(-1)), self.skin_weights.reshape(-1))
             self._dense_cache = dense
         return dense
-
-    _dense_skin = dense_skin_weights  # backwards-compatible private alias
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -413,7 +411,7 @@ class Model:
 
 
 # ---------------------------------------------------------------------- loading with a cache
-_CACHE: dict[tuple[str, int, int], Model] = {}
+_CACHE = caches.cache("models", caches.Lifetime.MODEL, "loaded models by (resolved path, mtime_ns, size)")
 _CACHE_LOCK = threading.Lock()
 
 

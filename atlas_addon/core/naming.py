@@ -9,7 +9,8 @@ collections and groups without a mapping table; unknown joints inherit their par
 
 Giving: the two shape keys every body has (:data:`BASIS_KEY`, :data:`CORRECTIVE_KEY`) and
 :func:`unique_names`, which keeps names unique when a model's shape or expression names collide with
-them or with each other (Blender would otherwise append ``.001`` and break the driver paths).
+them or with each other (Blender would otherwise append ``.001`` and break the driver paths) and
+short enough for Blender (:data:`MAX_NAME_BYTES`: Blender silently truncates longer names).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ __all__ = [
     "BONE_COLLECTIONS",
     "CORRECTIVE_KEY",
     "EXPRESSION_GROUPS",
+    "MAX_NAME_BYTES",
+    "clip_name",
     "expression_group",
     "joint_collections",
     "joint_region",
@@ -39,6 +42,8 @@ EXPRESSION_GROUPS = ("brows", "eyes", "jaw", "mouth", "cheeks/nose", "tongue", "
 BASIS_KEY = "Basis"
 #: the body's corrective shape key (the shape-key sink of the live correctives)
 CORRECTIVE_KEY = "ATLAS_corrective"
+#: Blender's limit for datablock, bone, vertex-group and shape-key names (MAX_NAME - 1), UTF-8 bytes
+MAX_NAME_BYTES = 63
 
 _CAMEL = re.compile(r"(?<=[a-z])(?=[A-Z])")
 
@@ -183,14 +188,24 @@ def expression_group(name: str) -> str:
     return "other"
 
 
+def clip_name(name: str, limit: int = MAX_NAME_BYTES) -> str:
+    """``name`` cut to at most ``limit`` UTF-8 bytes on a character boundary (what Blender keeps)."""
+    raw = name.encode("utf-8")
+    return name if len(raw) <= limit else raw[:limit].decode("utf-8", errors="ignore")
+
+
 def unique_names(names: Iterable[str], taken: set[str], prefix: str) -> list[str]:
-    """``names`` made unique against ``taken`` (updated): a clash gets ``prefix``, then ``.001``, ..."""
+    """``names`` made unique against ``taken`` (updated) and clipped to :data:`MAX_NAME_BYTES`: a
+    clash gets ``prefix``, then ``.001``, ... (names that fit and do not clash are kept as they are)."""
     out = []
     for n in names:
-        cand = n if n not in taken else f"{prefix}{n}"
+        cand = clip_name(n)
+        if cand in taken:
+            cand = clip_name(f"{prefix}{n}")
         k = 1
         while cand in taken:
-            cand = f"{prefix}{n}.{k:03d}"
+            suffix = f".{k:03d}"
+            cand = clip_name(f"{prefix}{n}", MAX_NAME_BYTES - len(suffix)) + suffix
             k += 1
         taken.add(cand)
         out.append(cand)

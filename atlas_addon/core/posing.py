@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kinds import PosePreset
 from .naming import joint_side, name_tokens
 from .params import Params
 from .rotation import matrix_to_euler_xyz
@@ -177,10 +178,10 @@ def _aim(model, params: Params, joint: int, target_point: int, direction: np.nda
     params.pose[joint] = matrix_to_euler_xyz(q)
 
 
-POSE_PRESETS = ("REST", "A_POSE", "T_POSE", "DEMO")
+POSE_PRESETS = tuple(PosePreset)
 
 
-def pose_preset(model, params: Params | None, kind: str) -> np.ndarray:
+def pose_preset(model, params: Params | None, kind: PosePreset | str) -> np.ndarray:
     """Pose (J, 3) for a preset on the skeleton shaped by ``params`` (only skeleton latents and
     attributes matter; the current pose and global transform are ignored).
 
@@ -190,23 +191,24 @@ def pose_preset(model, params: Params | None, kind: str) -> np.ndarray:
     * ``DEMO``: a relaxed stance for previews (A-pose-like arms with bent elbows, weight on one leg,
       head turned), built from the joints it can find by name.
     """
-    kind = kind.upper()
-    if kind not in POSE_PRESETS:
-        raise ValueError(f"unknown pose preset {kind!r} (expected one of {', '.join(POSE_PRESETS)})")
+    try:
+        preset = PosePreset(str(kind).upper())
+    except ValueError:
+        raise ValueError(f"unknown pose preset {kind!r} (expected one of {', '.join(POSE_PRESETS)})") from None
     p = (params or Params()).resolved(model)
     p.pose[:] = 0.0
     p.global_rotation[:] = 0.0
     p.global_translation[:] = 0.0
-    if kind == "REST":
+    if preset == PosePreset.REST:
         return p.pose
     rest_state = model.skeleton(p)
-    down = {"T_POSE": 0.0, "A_POSE": 45.0, "DEMO": 62.0}[kind]
+    down = {PosePreset.T_POSE: 0.0, PosePreset.A_POSE: 45.0, PosePreset.DEMO: 62.0}[preset]
     for chain in arm_chains(model):
         sign = 1.0 if rest_state.translations[chain.hand, 0] >= rest_state.translations[chain.upper, 0] else -1.0
         a = np.radians(down)
         u = np.array([sign * np.cos(a), 0.0, -np.sin(a)])
         _aim(model, p, chain.upper, chain.lower, u)
-        if kind == "DEMO":  # forearms forward, the left one more (a relaxed, asymmetric stance)
+        if preset == PosePreset.DEMO:  # forearms forward, the left one more (a relaxed, asymmetric stance)
             fwd = 1.0 if chain.side == "L" else 0.45
             u2 = np.array([sign * np.cos(a) * 0.7, -fwd, -np.sin(a) * 0.9])
             _aim(model, p, chain.lower, chain.hand, u2 / np.linalg.norm(u2))
@@ -214,7 +216,7 @@ def pose_preset(model, params: Params | None, kind: str) -> np.ndarray:
             _aim(model, p, chain.lower, chain.hand, u)
             if chain.hand_tip >= 0:
                 _aim(model, p, chain.hand, chain.hand_tip, u)
-    if kind == "DEMO":
+    if preset == PosePreset.DEMO:
         _demo_extras(model, p)
     return p.pose
 

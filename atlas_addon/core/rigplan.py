@@ -31,11 +31,13 @@ from typing import Any
 
 import numpy as np
 
+from .kinds import KeyKind, PolygonKind
 from .naming import (
     BASIS_KEY,
     BONE_COLLECTIONS,
     CORRECTIVE_KEY,
     EXPRESSION_GROUPS,
+    MAX_NAME_BYTES,
     expression_group,
     joint_collections,
     joint_side,
@@ -54,6 +56,7 @@ __all__ = [
     "RigPlan",
     "ShapeKeySpec",
     "mesh_topology",
+    "name_problems",
     "param_layout",
     "plan_bones",
     "plan_mesh",
@@ -108,11 +111,12 @@ class BoneSpec:
 
 @dataclass(frozen=True)
 class ShapeKeySpec:
-    """A shape key. ``kind`` is basis / shape / expression / corrective; ``index`` is the parameter
-    index (shape component or expression) or -1. The driver plan drives shape and expression keys."""
+    """A shape key. ``kind`` (:class:`~.kinds.KeyKind`) is basis / shape / expression / corrective;
+    ``index`` is the parameter index (shape component or expression) or -1. The driver plan drives
+    shape and expression keys."""
 
     name: str
-    kind: str
+    kind: KeyKind
     index: int
     slider_min: float
     slider_max: float
@@ -132,14 +136,14 @@ class MeshSpec:
     name: str
     num_vertices: int
     num_polygons: int
-    polygon_kind: str  # "polygons" (authored quads) or "triangles"
+    polygon_kind: PolygonKind
     has_uvs: bool
     vertex_groups: tuple[str, ...]
     shape_keys: tuple[ShapeKeySpec, ...]
     modifiers: tuple[ModifierSpec, ...]
     smooth: bool = True
 
-    def key(self, kind: str, index: int) -> ShapeKeySpec:
+    def key(self, kind: KeyKind | str, index: int) -> ShapeKeySpec:
         for k in self.shape_keys:
             if k.kind == kind and k.index == index:
                 return k
@@ -215,6 +219,27 @@ def rig_fingerprint(model) -> str:
     add(model.skeleton_basis)
     add((model.num_vertices, model.num_shape, model.num_expression, tuple(model.expression_names)))
     return h.hexdigest()
+
+
+def name_problems(plan: RigPlan) -> list[str]:
+    """Why Blender cannot hold the plan's bone (= joint = vertex group) names, or [] if it can.
+
+    Bones are found by name (bone order, driver paths, vertex groups), so a name Blender would
+    change breaks the character: empty, longer than :data:`~.naming.MAX_NAME_BYTES` UTF-8 bytes
+    (Blender truncates it), or equal to another one. Shape-key names never need this: the plan
+    clips and de-duplicates them (:func:`~.naming.unique_names`); parameters map to keys by index.
+    """
+    out: list[str] = []
+    seen: set[str] = set()
+    for b in plan.bones:
+        if not b.name:
+            out.append(f"joint {b.index} has an empty name")
+        elif len(b.name.encode("utf-8")) > MAX_NAME_BYTES:
+            out.append(f"joint name {b.name!r} is longer than Blender's {MAX_NAME_BYTES} bytes")
+        if b.name in seen:
+            out.append(f"joint name {b.name!r} is used twice")
+        seen.add(b.name)
+    return out
 
 
 def _children(parents: np.ndarray) -> list[list[int]]:
@@ -307,18 +332,18 @@ def plan_mesh(model, name: str = "ATLAS_body", layout: ParamLayout | None = None
     layout = layout or param_layout(model)
     polys = model.polygons
     taken = {BASIS_KEY, CORRECTIVE_KEY}
-    shape_keys = [ShapeKeySpec(BASIS_KEY, "basis", -1, 0.0, 1.0)]
+    shape_keys = [ShapeKeySpec(BASIS_KEY, KeyKind.BASIS, -1, 0.0, 1.0)]
     for n, nm in enumerate(unique_names(layout.shape_names, taken, "shape_")):
-        shape_keys.append(ShapeKeySpec(nm, "shape", n, *SHAPE_RANGE))
+        shape_keys.append(ShapeKeySpec(nm, KeyKind.SHAPE, n, *SHAPE_RANGE))
     for m, nm in enumerate(unique_names(layout.expression_names, taken, "expr_")):
-        shape_keys.append(ShapeKeySpec(nm, "expression", m, *EXPRESSION_RANGE))
+        shape_keys.append(ShapeKeySpec(nm, KeyKind.EXPRESSION, m, *EXPRESSION_RANGE))
     # the live-corrective evaluator rewrites this key's coordinates; all-zero offsets until then
-    shape_keys.append(ShapeKeySpec(CORRECTIVE_KEY, "corrective", -1, 0.0, 1.0, value=1.0, lock_shape=True))
+    shape_keys.append(ShapeKeySpec(CORRECTIVE_KEY, KeyKind.CORRECTIVE, -1, 0.0, 1.0, value=1.0, lock_shape=True))
     return MeshSpec(
         name=name,
         num_vertices=model.num_vertices,
         num_polygons=int(polys[0].size) if polys is not None else int(model.faces.shape[0]),
-        polygon_kind="polygons" if polys is not None else "triangles",
+        polygon_kind=PolygonKind.POLYGONS if polys is not None else PolygonKind.TRIANGLES,
         has_uvs=polys is not None and model.polygon_uvs is not None,
         vertex_groups=tuple(model.joint_names),
         shape_keys=tuple(shape_keys),
@@ -382,9 +407,9 @@ def vertex_group_weights(model) -> list[tuple[np.ndarray, np.ndarray]]:
 def shape_key_coordinates(model, spec: ShapeKeySpec) -> np.ndarray:
     """Absolute (V, 3) float32 coordinates of a shape key (relative to the Basis = template)."""
     x = model.template.copy()
-    if spec.kind == "shape":
+    if spec.kind == KeyKind.SHAPE:
         x += model.shape_basis[spec.index]
-    elif spec.kind == "expression":
+    elif spec.kind == KeyKind.EXPRESSION:
         verts, deltas = model.expression_delta(spec.index)
         x[verts] += deltas
     return x

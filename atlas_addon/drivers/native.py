@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..core.driverplan import DriverPlan, DriverSpec
+from ..core.kinds import DriverOwner, VariableSource
 from ..log import get_logger
 
 log = get_logger(__name__)
@@ -55,10 +56,10 @@ def make_driver(
     return fc
 
 
-def _owner(spec_owner: str, rig, key):
-    if spec_owner == "RIG":
+def _owner(spec_owner: DriverOwner, rig, key):
+    if spec_owner == DriverOwner.RIG:
         return rig
-    if spec_owner in ("KEY", "KEY_DATA"):
+    if spec_owner in (DriverOwner.KEY, DriverOwner.KEY_DATA):
         return key
     raise ValueError(spec_owner)
 
@@ -76,7 +77,7 @@ def apply_plan(plan: DriverPlan, rig: bpy.types.Object, key: bpy.types.Key | Non
         cur = key.get(prop)
         if cur is None or len(cur) != size:
             key[prop] = [0.0] * size
-    sources = {"RIG": ("OBJECT", rig), "KEY_DATA": ("KEY", key)}
+    sources = {VariableSource.RIG: ("OBJECT", rig), VariableSource.KEY_DATA: ("KEY", key)}  # (id_type, id)
     out = []
     for spec in plan.drivers:
         owner = _owner(spec.owner, rig, key)

@@ -5,7 +5,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import api, character
 from ..core.errors import AtlasError
-from ..core.naming import expression_group
+from ..core.kinds import IDENTITY_GROUPS, PARAM_GROUPS, ParamGroup, PosePreset
 from .base import AtlasOperatorMixin
 
 
@@ -68,8 +68,7 @@ class ATLAS_OT_apply_preset(AtlasOperatorMixin, bpy.types.Operator):
     def run(self, context):
         rig = character.active_rig(context)
         if self.name in ("", "NONE"):
-            api.reset_params(rig, ("shape", "skeleton", "attributes"))
-            rig.atlas.preset = ""
+            api.reset_params(rig, IDENTITY_GROUPS)  # the mean body
         else:
             api.apply_preset(rig, self.name)
         return {"FINISHED"}
@@ -109,6 +108,20 @@ RESET_ITEMS = [
 ]
 
 
+#: operator item -> (parameter groups, limited to the group named by the operator's ``name``)
+RESET_GROUPS = {
+    "SHAPE": ((ParamGroup.SHAPE,), False),
+    "EXPRESSION": ((ParamGroup.EXPRESSION,), False),
+    "EXPRESSION_GROUP": ((ParamGroup.EXPRESSION,), True),
+    "SKELETON": ((ParamGroup.SKELETON,), False),
+    "ATTRIBUTES": ((ParamGroup.ATTRIBUTES,), False),
+    "ATTRIBUTE_GROUP": ((ParamGroup.ATTRIBUTES,), True),
+    "POSE": ((ParamGroup.POSE,), False),
+    "TRANSFORM": ((ParamGroup.TRANSFORM,), False),
+    "ALL": (PARAM_GROUPS, False),
+}
+
+
 class ATLAS_OT_reset_params(AtlasOperatorMixin, bpy.types.Operator):
     """Reset a group of parameters of the active character to zero"""
 
@@ -130,39 +143,16 @@ class ATLAS_OT_reset_params(AtlasOperatorMixin, bpy.types.Operator):
         return f"Reset {label.lower()}{extra} to zero"
 
     def run(self, context):
-        rig = character.active_rig(context)
-        a = rig.atlas
-        if self.group in ("ATTRIBUTE_GROUP", "EXPRESSION_GROUP"):
-            if self.group == "ATTRIBUTE_GROUP":
-                items = [it for it in a.attributes if it.group == self.name]
-            else:
-                items = [it for it in a.expression if expression_group(it.name) == self.name]
-            if not items:
-                raise AtlasError(f"no parameters in group '{self.name}'")
-            for it in items:
-                it.value = 0.0
-            rig.update_tag()
-            return {"FINISHED"}
-        groups = {
-            "SHAPE": ("shape",),
-            "EXPRESSION": ("expression",),
-            "SKELETON": ("skeleton",),
-            "ATTRIBUTES": ("attributes",),
-            "POSE": ("pose",),
-            "TRANSFORM": ("transform",),
-            "ALL": ("shape", "expression", "skeleton", "attributes", "pose", "transform"),
-        }[self.group]
-        api.reset_params(rig, groups)
-        if self.group in ("ALL", "SHAPE", "SKELETON"):
-            a.preset = ""
+        groups, per_group = RESET_GROUPS[self.group]
+        api.reset_params(character.active_rig(context), groups, self.name if per_group else "")
         return {"FINISHED"}
 
 
 POSE_ITEMS = [
-    ("REST", "Rest", "Every joint rotation zero: the model's template pose"),
-    ("A_POSE", "A-Pose", "Straight arms 45° below horizontal"),
-    ("T_POSE", "T-Pose", "Straight horizontal arms"),
-    ("DEMO", "Demo", "A relaxed stance for previews"),
+    (PosePreset.REST, "Rest", "Every joint rotation zero: the model's template pose"),
+    (PosePreset.A_POSE, "A-Pose", "Straight arms 45° below horizontal"),
+    (PosePreset.T_POSE, "T-Pose", "Straight horizontal arms"),
+    (PosePreset.DEMO, "Demo", "A relaxed stance for previews"),
 ]
 
 
@@ -173,7 +163,7 @@ class ATLAS_OT_pose_preset(AtlasOperatorMixin, bpy.types.Operator):
     bl_label = "Pose Preset"
     bl_options = {"REGISTER", "UNDO"}
 
-    kind: EnumProperty(name="Pose", items=POSE_ITEMS, default="T_POSE")
+    kind: EnumProperty(name="Pose", items=POSE_ITEMS, default=PosePreset.T_POSE)
 
     @classmethod
     def poll(cls, context):

@@ -41,7 +41,19 @@ class ATLAS_OT_bake_correctives(AtlasOperatorMixin, bpy.types.Operator):
     def run(self, context):  # execute(): the whole range at once (scripts, headless)
         rig = character.active_rig(context)
         start, end = self._range(context)
-        res = bake_mod.bake(rig, start, end, self.step, verbose=bpy.app.background)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            res = bake_mod.bake(
+                rig,
+                start,
+                end,
+                self.step,
+                verbose=bpy.app.background,
+                progress=lambda frac, _res: wm.progress_update(int(100 * frac)),
+            )
+        finally:
+            wm.progress_end()
         self.report({"INFO"}, f"Baked {res.frames} frames into {res.keys} corrective keys")
         return {"FINISHED"}
 

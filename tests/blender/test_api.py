@@ -112,7 +112,7 @@ def test_pose_preset_does_not_apply(test_model_path):
     pose = api.pose_preset(rig, "T_POSE")
     assert pose.any() and not api.get_params(rig).pose.any()
     api.reset_params(rig, ("pose",))
-    with pytest.raises(ValueError):
+    with pytest.raises(ParamsError, match="wings"):
         api.reset_params(rig, ("wings",))
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from atlas_bpy_helpers import random_params
 
-from atlas_addon import api, character
+from atlas_addon import api, character, registration
 from atlas_addon.core import Params, naming
 from atlas_addon.core.posing import local_rotations
 from atlas_addon.core.rotation import matrix_to_euler_xyz
@@ -186,7 +186,7 @@ def test_survives_save_reload_and_cache_resets(corr_model_path, model, rng, tmp_
     np.testing.assert_allclose(
         api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
     )
-    evaluator.on_reset()  # what undo/redo/load do: the next update rebuilds and rewrites
+    registration.on_reset()  # what undo/redo/load do: the next update rebuilds and rewrites
     rig.pose.bones[4].rotation_euler.y -= 0.1
     _update()
     np.testing.assert_allclose(
@@ -375,3 +375,29 @@ def test_undo_restores_pose_and_correctives(corr_model_path, model, rng):
     np.testing.assert_allclose(
         api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
     )
+
+
+def test_bake_uses_the_characters_own_scene_and_logs_progress(corr_model_path, model, rng, caplog):
+    rig = api.create_human(bpy.context, model=corr_model_path, name="Elsewhere")
+    home = bpy.context.scene
+    p = random_params(model, rng)
+    p.global_rotation[:] = 0
+    p.global_translation[:] = 0
+    for frame, q in ((1, Params()), (3, p)):
+        api.set_params(rig, q)
+        for pb in rig.pose.bones:
+            pb.keyframe_insert("rotation_euler", frame=frame)
+    home.frame_set(3)
+    live = api.evaluated_vertices(rig)
+    home.frame_set(2)
+    other = bpy.data.scenes.new("Other")  # the context's scene does not show the character
+    other.frame_set(7)
+    caplog.set_level("INFO", logger="atlas")
+    with bpy.context.temp_override(scene=other, view_layer=other.view_layers[0]):
+        assert bpy.context.scene == other
+        res = api.bake_correctives(rig, 1, 3, verbose=True)
+    assert res.frames == 3 and res.keys >= 1
+    assert other.frame_current == 7 and home.frame_current == 2  # both scenes keep their frame
+    assert any("baking correctives of 'Elsewhere': 100%" in r.getMessage() for r in caplog.records)
+    home.frame_set(3)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), live, atol=TOL)

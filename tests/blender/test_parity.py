@@ -76,7 +76,7 @@ def test_small_driver_values_are_exact(model_path, model):
     q = api.get_params(rig)
     plan = dp.plan_drivers(model, rp.plan_mesh(model))
     values = {}
-    for kind, vec in (("shape", q.shape), ("skeleton", q.skeleton), ("attribute", q.skeletal_attributes)):
+    for kind, vec in (("shape", q.shape), ("skeleton", q.skeleton), ("attributes", q.skeletal_attributes)):
         values.update({dp.PARAM_PATHS[kind].format(i=i): float(v) for i, v in enumerate(vec)})
     want = dp.evaluate_plan(plan, values)
     ev = rig.evaluated_get(bpy.context.evaluated_depsgraph_get())

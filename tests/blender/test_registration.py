@@ -62,7 +62,7 @@ def test_register_unregister_register_leaves_no_leftovers():
 
 def test_works_after_factory_settings(test_model_path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    assert hasattr(bpy.types.Object, "atlas") and registration._on_load_post in bpy.app.handlers.load_post
+    assert hasattr(bpy.types.Object, "atlas") and registration.on_reset in bpy.app.handlers.load_post
     rig = api.create_human(bpy.context, model=test_model_path)
     model = api.model_of(rig)
     api.set_params(rig, Params(skeleton=[1.0], shape=[1.0]))
@@ -100,8 +100,9 @@ def test_load_post_handler_is_persistent_and_cheap(test_model_path, tmp_path):
     path = str(tmp_path / "empty.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.open_mainfile(filepath=path)
-    assert registration._on_load_post in bpy.app.handlers.load_post
-    registration._on_load_post(None)  # callable directly, never raises
+    for name in ("load_pre", "load_post", "undo_post", "redo_post"):
+        assert registration.on_reset in getattr(bpy.app.handlers, name)
+    registration.on_reset(None)  # callable directly, never raises
 
 
 @pytest.mark.parametrize("mode", ["use_empty", "startup"])
@@ -109,3 +110,27 @@ def test_homefile_variants(test_model_path, mode):
     bpy.ops.wm.read_homefile(use_empty=(mode == "use_empty"))
     rig = api.create_human(bpy.context, model=test_model_path)
     assert api.evaluated_vertices(rig).shape == (api.model_of(rig).num_vertices, 3)
+
+
+def test_one_cache_policy(test_model_path):
+    """Every runtime cache is in the registry; the reset handler drops the BLEND ones (load, undo,
+    redo), unregister drops all of them."""
+    from atlas_addon.core import caches
+
+    rig = api.create_human(bpy.context, model=test_model_path)
+    api.get_params(rig)  # fills the bone-order cache
+    bpy.context.view_layer.update()  # fills the evaluator's caches
+    by_name = {c.name: c for c in caches.registered()}
+    for name in ("bone_orders", "live_correctives", "scene_rigs", "preset_enum_items"):
+        assert by_name[name].lifetime == caches.Lifetime.BLEND, name
+    for name in ("models", "measurers", "rig_fingerprints"):
+        assert by_name[name].lifetime == caches.Lifetime.MODEL, name
+    assert by_name["bone_orders"] and by_name["live_correctives"] and by_name["models"]
+    registration.on_reset()
+    assert not any(c for c in caches.registered() if c.lifetime == caches.Lifetime.BLEND)
+    assert by_name["models"]
+    try:
+        atlas_addon.unregister()
+        assert not any(len(c) for c in caches.registered())
+    finally:
+        atlas_addon.register()

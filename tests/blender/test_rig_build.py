@@ -100,27 +100,14 @@ def test_parameter_collections(model_path, model):
     assert a.has_correctives == model.has_correctives
 
 
-def test_corrective_hook_writes_offsets(model_path, model):
-    from atlas_addon.drivers.correctives import evaluator
-
-    evaluator.unregister_handlers()  # the live evaluator would rewrite the key from the rest pose
-    try:
-        _check_corrective_hook(model_path, model)
-    finally:
-        evaluator.register_handlers()
-
-
-def _check_corrective_hook(model_path, model):
-    rig, _body = _build(model_path)
-    rig.atlas.has_correctives = True  # the hook must work even before a model has correctives
+def test_corrective_key_follows_the_switch(model_path, model):
+    rig, body = _build(model_path)
+    kb = body.data.shape_keys.key_blocks[naming.CORRECTIVE_KEY]
+    assert kb.value == 1.0 and kb.lock_shape and kb.mute == (not model.has_correctives)
+    rig.atlas.correctives = False  # mutes the key (the shape-key sink of the live correctives)
+    assert kb.mute
     rig.atlas.correctives = True
-    offsets = np.zeros((model.num_vertices, 3), dtype=np.float32)
-    offsets[:, 2] = 0.01
-    character.write_corrective_offsets(rig, offsets)
-    v0 = api.evaluated_vertices(rig)
-    rig.atlas.correctives = False  # mutes the key
-    v1 = api.evaluated_vertices(rig)
-    assert np.abs((v0 - v1)[:, 2] - 0.01).max() < 1e-5  # rest pose: an offset is a translation
+    assert kb.mute == (not model.has_correctives)
 
 
 def test_bones_pointing_near_minus_y_keep_their_rest_frame(tmp_path):

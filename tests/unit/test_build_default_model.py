@@ -147,7 +147,7 @@ def test_lbs_inversion_is_exact():
     ell = rng.normal(0, 0.06, (1, 76))
     shape = rng.normal(size=model.num_shape)
     x = model.forward(Params(shape=shape, skeletal_attributes=ell[0])).vertices.astype(np.float64)
-    a, b = FT.lbs_rest_coefficients(skel, ell, model._dense_skin, 77)
+    a, b = FT.lbs_rest_coefficients(skel, ell, model.dense_skin_weights, 77)
     x0 = (x - b[0]) / a[0][:, None]
     want = model.rest_surface(Params(shape=shape))[0]
     assert np.abs(x0 - want).max() < 1e-5

@@ -174,7 +174,7 @@ def test_skin_weights(model):
         assert (model.skin_indices[a:b, 0] == eye).all() and np.allclose(w[a:b, 0], 1.0)
     # weights are mirror symmetric
     vm, jm, _ = model.mirror()
-    dense = model._dense_skin
+    dense = model.dense_skin_weights
     assert np.abs(dense - dense[vm][:, jm]).max() < 1e-6
 
 

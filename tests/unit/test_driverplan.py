@@ -29,7 +29,7 @@ def _values(model, p: Params) -> dict[str, float]:
         ("shape", p.shape),
         ("expression", p.expression),
         ("skeleton", p.skeleton),
-        ("attribute", p.skeletal_attributes),
+        ("attributes", p.skeletal_attributes),
     ):
         for i, v in enumerate(vec):
             vals[dp.PARAM_PATHS[kind].format(i=i)] = float(v)

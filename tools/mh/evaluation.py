@@ -67,7 +67,7 @@ def reconstruct(
 ) -> Reconstruction:
     """Held-out reconstruction: fit the skeleton to the true joints, then the shape to the surface."""
     skel = model_rest_skeleton(model)
-    W = model._dense_skin.astype(np.float64)
+    W = model.dense_skin_weights.astype(np.float64)
     J = model.num_joints
     basis = model.shape_basis.astype(np.float64)
     ell = skel.fit(P, ridge=ridge)

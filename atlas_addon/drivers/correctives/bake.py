@@ -10,7 +10,8 @@ leaves the character alone (its live key is zeroed); clearing the bake switches 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import bpy
@@ -21,7 +22,7 @@ from ...bridge import anim_io
 from ...bridge import corrective_io as cio
 from ...core import naming
 from ...core.errors import AtlasError
-from ...log import get_logger
+from ...log import echo, get_logger
 from . import evaluator
 
 log = get_logger(__name__)
@@ -77,14 +78,30 @@ def clear_baked(rig) -> int:
     return removed
 
 
+def _scene_and_view_layer(rig):
+    """The scene (and a view layer showing the rig) whose frames are baked: the context's scene if
+    the character is in it, else the first scene that holds the character — never a scene that does
+    not show it (its frame changes would not move the rig)."""
+    scenes = [s for s in (bpy.context.scene,) if s is not None and rig.name in s.objects]
+    scenes += [s for s in rig.users_scene if s not in scenes]
+    for scene in scenes:
+        if scene == bpy.context.scene and rig.name in bpy.context.view_layer.objects:
+            return scene, bpy.context.view_layer
+        for vl in scene.view_layers:
+            if rig.name in vl.objects:
+                return scene, vl
+    raise AtlasError(f"'{rig.name}' is in no scene's view layer: nothing to bake")
+
+
 def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[tuple[float, BakeResult]]:
-    """Bake step by step; yields (fraction done, result so far). Restores the current frame.
+    """Bake step by step on the character's own scene; yields (fraction done, result so far).
+    Restores the scene's current frame.
 
     Closing the generator early (Esc in the modal operator) removes the partial bake.
     """
     if frame_end < frame_start:
         raise AtlasError(f"empty frame range {frame_start}..{frame_end}")
-    scene = bpy.context.scene
+    scene, view_layer = _scene_and_view_layer(rig)
     body, key = _body_key(rig)
     clear_baked(rig)
     was_on = rig.atlas.correctives
@@ -100,7 +117,7 @@ def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[
     try:
         for i, f in enumerate(frames):
             scene.frame_set(f)
-            delta = evaluator.evaluate_now(rig, bpy.context.evaluated_depsgraph_get())
+            delta = evaluator.evaluate_now(rig, view_layer.depsgraph)
             if delta is None:
                 raise AtlasError(f"'{rig.name}' has no live correctives to bake")
             if not np.any(delta):
@@ -156,13 +173,27 @@ def _keyframe(key, assignments, frames) -> None:
                 kp.interpolation = "LINEAR"
 
 
-def bake(rig, frame_start: int, frame_end: int, step: int = 1, verbose: bool = False) -> BakeResult:
-    """Run :func:`iter_bake` to the end (headless), printing progress when ``verbose``."""
+def bake(
+    rig,
+    frame_start: int,
+    frame_end: int,
+    step: int = 1,
+    verbose: bool = False,
+    progress: Callable[[float, BakeResult], None] | None = None,
+) -> BakeResult:
+    """Run :func:`iter_bake` to the end (scripts, headless). ``progress(fraction, result)`` is called
+    after every frame (e.g. ``WindowManager.progress_update``); progress is logged every 10 % (INFO,
+    shown on the console with ``verbose`` when the application configured no logging)."""
     result = BakeResult()
     last = -1
-    for frac, result in iter_bake(rig, frame_start, frame_end, step):
-        pct = int(frac * 100)
-        if verbose and pct // 10 != last:
-            last = pct // 10
-            print(f"[atlas] baking correctives of '{rig.name}': {pct}% ({result.frames} frames, {result.keys} keys)")
+    with echo() if verbose else nullcontext():
+        for frac, result in iter_bake(rig, frame_start, frame_end, step):
+            if progress is not None:
+                progress(frac, result)
+            pct = int(frac * 100)
+            if pct // 10 != last:
+                last = pct // 10
+                log.info(
+                    "baking correctives of '%s': %d%% (%d frames, %d keys)", rig.name, pct, result.frames, result.keys
+                )
     return result

@@ -14,9 +14,10 @@ Mechanism (one corrective shape key per character, rewritten from numpy):
   the sparse network is recomputed only when one of its input joints changed; nothing is written
   when no character's pose changed.
 * Handlers are ``@persistent``, re-entrancy guarded, never raise into Blender (one log line per
-  character and problem) and keep no Blender references: runtime caches are keyed by
-  ``session_uid`` and dropped on load, undo and redo. The persistent state (the on/off switch and
-  the parameters) lives on the armature object (``Object.atlas``).
+  character and problem) and keep no Blender references: their runtime caches are BLEND caches of
+  :mod:`atlas_addon.core.caches` (keyed by ``session_uid``, dropped on load, undo and redo by the
+  registration's reset handler). The persistent state (the on/off switch and the parameters) lives
+  on the armature object (``Object.atlas``).
 * Writes during a render from the UI happen only with *Render › Lock Interface* on (Blender
   renders frames on another thread); background renders always write.
 """
@@ -30,7 +31,8 @@ from bpy.app.handlers import persistent
 from ... import character
 from ...bridge import anim_io
 from ...bridge import corrective_io as cio
-from ...core import naming
+from ...core import caches, naming
+from ...core.kinds import CorrectiveTarget, Role
 from ...core.live import LiveCorrectives
 from ...core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
 from ...log import get_logger, log_once
@@ -67,45 +69,37 @@ class _Entry:
         self.groups_recomputed = 0  # groups recomputed by the last update that did work
 
 
-class _State:
-    def __init__(self) -> None:
-        self.entries: dict[int, _Entry] = {}
-        self.busy = False
-        self.rigs_cache: tuple[tuple, list[str]] | None = None
-
-    def clear(self) -> None:
-        self.entries.clear()
-        self.rigs_cache = None
+ENTRIES = caches.cache("live_correctives", caches.Lifetime.BLEND, "evaluator state per rig session_uid")
+_SCENE_RIGS = caches.cache(
+    "scene_rigs", caches.Lifetime.BLEND, "names of the character rigs per scene session_uid (signature: data sizes)"
+)
+_REPAIR = caches.cache("pending_repairs", caches.Lifetime.BLEND, "rig name per session_uid of a queued sink repair")
 
 
-STATE = _State()
-
-
-def clear() -> None:
-    """Drop every runtime cache (load, undo, unregister)."""
-    STATE.clear()
+class _Guard:
+    busy = False  # re-entrancy guard of the handlers
 
 
 def mark_dirty() -> None:
-    for e in STATE.entries.values():
+    for e in ENTRIES.values():
         e.dirty = True
         e.live.reset()
 
 
 # ---------------------------------------------------------------------------------------- lookup
 def _scene_rigs(scene) -> list:
-    key = (scene.name, len(bpy.data.objects), len(bpy.data.armatures))
-    cached = STATE.rigs_cache
-    if cached is None or cached[0] != key:
-        names = [o.name for o in scene.objects if o.type == "ARMATURE" and o.atlas.role == "RIG"]
-        STATE.rigs_cache = (key, names)
-        cached = STATE.rigs_cache
+    key = scene.session_uid
+    sig = (scene.name, len(bpy.data.objects), len(bpy.data.armatures))
+    cached = _SCENE_RIGS.get(key)
+    if cached is None or cached[0] != sig:
+        names = [o.name for o in scene.objects if o.type == "ARMATURE" and o.atlas.role == Role.RIG]
+        cached = _SCENE_RIGS[key] = (sig, names)
     objs = scene.objects
     out = []
     for n in cached[1]:
         o = objs.get(n)
-        if o is None or o.type != "ARMATURE" or o.atlas.role != "RIG":
-            STATE.rigs_cache = None  # renamed or removed: rescan next time
+        if o is None or o.type != "ARMATURE" or o.atlas.role != Role.RIG:
+            _SCENE_RIGS.pop(key, None)  # renamed or removed: rescan next time
             continue
         out.append(o)
     return out
@@ -126,7 +120,7 @@ def _entry(rig):
     if kb is None or basis is None:
         return None
     uid = rig.session_uid
-    e = STATE.entries.get(uid)
+    e = ENTRIES.get(uid)
     if (
         e is None
         or e.mesh_name != body.data.name
@@ -140,7 +134,7 @@ def _entry(rig):
         if tuple(pb.name for pb in rig.pose.bones) != e.names:
             return None
         _resolve_sink(rig, body, e)
-        STATE.entries[uid] = e
+        ENTRIES[uid] = e
     elif e.helper_name and not _helper_ok(rig, body, e):
         _resolve_sink(rig, body, e)
         e.dirty = True
@@ -156,7 +150,7 @@ def _resolve_sink(rig, body, e) -> None:
     """Pick the nodes sink if the character owns a valid helper, else the shape-key sink. A body whose
     modifier points at another character's helper (a Shift+D copy) is disconnected from it and
     queued for repair, so it never shows someone else's correctives."""
-    if rig.atlas.corrective_target == "SHAPE_KEY":
+    if rig.atlas.corrective_target == CorrectiveTarget.SHAPE_KEY:
         e.helper_name = ""
         return
     helper = sink.helper_of(rig, body)
@@ -170,22 +164,20 @@ def _resolve_sink(rig, body, e) -> None:
                     mod[ident] = None
             except (KeyError, RuntimeError):
                 pass
-        _schedule_repair(rig.name)
+        _schedule_repair(rig)
 
 
-_REPAIR: set[str] = set()
-
-
-def _schedule_repair(rig_name: str) -> None:
+def _schedule_repair(rig) -> None:
     """Create/repair a character's nodes sink from a timer (never inside a depsgraph handler)."""
-    if rig_name in _REPAIR or bpy.app.background:
+    uid, rig_name = rig.session_uid, rig.name
+    if uid in _REPAIR or bpy.app.background:
         return  # background scripts: the shape-key sink works; api.repair_correctives() upgrades
-    _REPAIR.add(rig_name)
+    _REPAIR[uid] = rig_name
 
     def run():
-        _REPAIR.discard(rig_name)
+        _REPAIR.pop(uid, None)
         rig = bpy.data.objects.get(rig_name)
-        if rig is not None and rig.type == "ARMATURE" and rig.atlas.role == "RIG":
+        if rig is not None and rig.type == "ARMATURE" and rig.atlas.role == Role.RIG:
             try:
                 repair(rig)
             except Exception:  # noqa: BLE001
@@ -202,20 +194,20 @@ def set_target(rig, target: str) -> None:
     body = character.body_of(rig)
     if body is None:
         return
-    if target == "NODES":
+    if target == CorrectiveTarget.NODES:
         sink.ensure(rig)  # also zeroes the corrective shape key
     else:
         helper = sink.helper_of(rig, body)
         if helper is not None:
             sink.write_nodes(helper, np.zeros(len(helper.data.vertices) * 3, dtype=np.float32))
-    STATE.entries.pop(rig.session_uid, None)
+    ENTRIES.pop(rig.session_uid, None)
     rig.update_tag()
 
 
 def repair(rig) -> bool:
     """(Re)create the fast nodes sink of a character; True if it now uses it."""
     ok = sink.ensure(rig)
-    STATE.entries.pop(rig.session_uid, None)
+    ENTRIES.pop(rig.session_uid, None)
     return ok
 
 
@@ -452,15 +444,15 @@ def _verify(scene, depsgraph) -> None:
 
 # ---------------------------------------------------------------------------------------- handlers
 def _guarded(fn, *args) -> None:
-    if STATE.busy:
+    if _Guard.busy:
         return
-    STATE.busy = True
+    _Guard.busy = True
     try:
         fn(*args)
     except Exception:  # noqa: BLE001
         log_once(log, "handler", "ATLAS correctives handler failed", exc_info=True)
     finally:
-        STATE.busy = False
+        _Guard.busy = False
 
 
 @persistent
@@ -483,40 +475,14 @@ def on_frame_change_post(scene, depsgraph=None):
     _guarded(_verify, scene, depsgraph)
 
 
-@persistent
-def on_reset(*_args):
-    """load_pre / load_post / undo_post / redo_post: caches may point at replaced data."""
-    try:
-        clear()
-    except Exception:  # noqa: BLE001
-        log_once(log, "reset", "ATLAS correctives cache reset failed", exc_info=True)
-
-
+#: (bpy.app.handlers list name, handler), registered by :mod:`atlas_addon.registration` (the caches
+#: above are dropped by its reset handler on load, undo and redo)
 HANDLERS = (
     ("depsgraph_update_pre", on_depsgraph_update_pre),
     ("depsgraph_update_post", on_depsgraph_update_post),
     ("frame_change_pre", on_frame_change_pre),
     ("frame_change_post", on_frame_change_post),
-    ("load_pre", on_reset),
-    ("load_post", on_reset),
-    ("undo_post", on_reset),
-    ("redo_post", on_reset),
 )
-
-
-def register_handlers() -> None:
-    for name, fn in HANDLERS:
-        lst = getattr(bpy.app.handlers, name)
-        if fn not in lst:
-            lst.append(fn)
-
-
-def unregister_handlers() -> None:
-    for name, fn in reversed(HANDLERS):
-        lst = getattr(bpy.app.handlers, name)
-        while fn in lst:
-            lst.remove(fn)
-    clear()
 
 
 # ---------------------------------------------------------------------------------------- API
@@ -558,11 +524,11 @@ def sink_kind(rig) -> str | None:
     got = _entry(rig)
     if got is None:
         return None
-    return "NODES" if got[0].helper_name else "SHAPE_KEY"
+    return CorrectiveTarget.NODES if got[0].helper_name else CorrectiveTarget.SHAPE_KEY
 
 
 def stats(rig) -> dict | None:
-    e = STATE.entries.get(rig.session_uid)
+    e = ENTRIES.get(rig.session_uid)
     if e is None:
         return None
     return {
@@ -572,5 +538,5 @@ def stats(rig) -> dict | None:
         "updates": e.live.updates,
         "skipped": e.live.skipped,
         "groups_recomputed": e.groups_recomputed,
-        "sink": "NODES" if e.helper_name else "SHAPE_KEY",
+        "sink": CorrectiveTarget.NODES if e.helper_name else CorrectiveTarget.SHAPE_KEY,
     }

@@ -25,6 +25,7 @@ import numpy as np
 from ... import character
 from ...bridge import corrective_io as cio
 from ...core import naming
+from ...core.kinds import Role
 from ...log import get_logger
 
 log = get_logger(__name__)
@@ -135,7 +136,7 @@ def ensure(rig) -> bool:
     helper.hide_viewport = True
     helper.hide_render = True
     helper.hide_select = True
-    helper.atlas.role = "NONE"
+    helper.atlas.role = Role.NONE
     rig.atlas.corrective_helper = helper
     ng = node_group()
     mod = modifier(body)
