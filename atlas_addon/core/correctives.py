@@ -227,9 +227,14 @@ class CorrectiveState:
 
     def __init__(self, net: CorrectiveNetwork):
         self.net = net
+        self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the rest pose (features zero; hidden units at their bias activation)."""
+        net = self.net
         self.features = np.zeros((net.feature_joints.size, 6))
         self.hidden = [np.maximum(g.b1, 0.0) if g.b1.any() else np.zeros(g.b1.size) for g in net.groups]
-        self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
         self.last_groups_recomputed = 0
         self.last_changed = False
         self._rebuild()
@@ -240,9 +245,6 @@ class CorrectiveState:
             h = self.hidden[g]
             if h.any():
                 self.delta[grp.vertices] += (h.astype(np.float32) @ grp.w2).reshape(-1, 3)
-
-    def reset(self) -> None:
-        self.__init__(self.net)
 
     def update(
         self,
@@ -257,7 +259,12 @@ class CorrectiveState:
         joint counts as changed only if one of its features moved by more than ``tolerance``
         (0 = any change). Returns True when ``delta`` changed."""
         net = self.net
-        feats = net.features(pose) if rotations is None else net.features_from_rotations(rotations)
+        if rotations is not None:
+            feats = net.features_from_rotations(rotations)
+        elif pose is not None:
+            feats = net.features(pose)
+        else:
+            raise ValueError("CorrectiveState.update needs a pose or rotations")
         if epsilon > 0.0:
             feats[np.abs(feats) <= epsilon] = 0.0
         if tolerance > 0.0:

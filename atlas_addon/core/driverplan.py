@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import ast
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -231,7 +232,7 @@ def is_simple_subset(expression: str) -> bool:
 
 def evaluate_expression(expression: str, values: dict[str, float]) -> float:
     """Evaluate a simple-subset expression (no Python eval)."""
-    funcs = {
+    funcs: dict[str, Callable[..., float]] = {
         "exp": math.exp,
         "pow": math.pow,
         "min": min,
@@ -247,7 +248,7 @@ def evaluate_expression(expression: str, values: dict[str, float]) -> float:
     def ev(n: ast.AST) -> float:
         if isinstance(n, ast.Expression):
             return ev(n.body)
-        if isinstance(n, ast.Constant):
+        if isinstance(n, ast.Constant) and isinstance(n.value, (int, float)):
             return float(n.value)
         if isinstance(n, ast.Name):
             return float(values[n.id])

@@ -91,7 +91,7 @@ class Model:
         ta = np.asarray(a["attribute_translation_attributes"], dtype=np.int64)
         tv = np.asarray(a["attribute_translation_vectors"], dtype=np.float64)
         self.attribute_translation = np.zeros((J, 3, A))
-        np.add.at(self.attribute_translation, (tj, slice(None), ta), tv)
+        np.add.at(self.attribute_translation, (tj, slice(None), ta), tv)  # type: ignore[arg-type]  # numpy stubs: no slice in an index tuple
         self.attribute_translation = self.attribute_translation.reshape(J * 3, A)
         self.attribute_scale = np.zeros((J, A))
         np.add.at(
@@ -122,6 +122,7 @@ class Model:
         self.correctives = CorrectiveNetwork.from_arrays(a, self.num_vertices)
         # keypoints
         self.keypoint_names: list[str] = list(metadata.get("keypoint_names", []))
+        self.keypoint_regressor: np.ndarray | None = None
         if "keypoint_indices" in a:
             kp = np.zeros((len(self.keypoint_names), self.num_vertices + J))
             ki = np.asarray(a["keypoint_indices"], dtype=np.int64)
@@ -131,8 +132,6 @@ class Model:
             self._kp_vertex_cols = used
             self._kp_vertex_weights = np.ascontiguousarray(kp[:, used], dtype=np.float32)
             self._kp_joint_weights = kp[:, self.num_vertices :]
-        else:
-            self.keypoint_regressor = None
         self.end_site_names: list[str] = list(metadata.get("end_site_names", []))
         self.end_site_parents = np.asarray(a.get("end_site_parents", np.zeros(0)), dtype=np.int64)
         self.end_site_offsets = np.asarray(a.get("end_site_offsets", np.zeros((0, 3))), dtype=np.float64)

@@ -69,10 +69,13 @@ def local_pose_matrices(posed: np.ndarray, rest_relative_inv: np.ndarray, parent
 
 
 def local_rotations(
-    posed: np.ndarray, rest: np.ndarray, parents: np.ndarray, rest_relative_inv: np.ndarray | None = None
+    posed: np.ndarray, rest: np.ndarray | None, parents: np.ndarray, rest_relative_inv: np.ndarray | None = None
 ) -> np.ndarray:
-    """Local pose rotations ``R(θ_j)`` (J, 3, 3) from posed and rest joint matrices."""
+    """Local pose rotations ``R(θ_j)`` (J, 3, 3) from posed and rest joint matrices (``rest`` may be
+    None when the precomputed ``rest_relative_inv`` is given)."""
     if rest_relative_inv is None:
+        if rest is None:
+            raise ValueError("local_rotations needs the rest matrices or their precomputed relative inverse")
         rest_relative_inv = _inv_sim(relative_rest(rest, parents))
     lm = local_pose_matrices(posed, rest_relative_inv, parents)[..., :3, :3]
     scale = np.cbrt(np.linalg.det(lm))

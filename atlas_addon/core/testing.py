@@ -193,9 +193,9 @@ def make_test_model(
             ang = 2 * np.pi * np.arange(ring) / ring
             ca, sa = np.cos(ang), np.sin(ang)
             if a in index and not a.endswith("_l"):  # centre tube: make the ring exactly symmetric
-                k = np.arange(ring)
-                km = (ring // 2 - k) % ring  # mirror partner (theta -> pi - theta)
-                neg = (k > ring // 4) & (k < 3 * ring // 4)
+                ks = np.arange(ring)
+                km = (ring // 2 - ks) % ring  # mirror partner (theta -> pi - theta)
+                neg = (ks > ring // 4) & (ks < 3 * ring // 4)
                 ca = np.where(neg, -ca[km], ca)
                 sa = np.where(neg, sa[km], sa)
                 ca[ring // 4] = 0.0
@@ -279,9 +279,9 @@ def make_test_model(
     # centre vertices: keep only influences whose mirror joint is also present
     for v in np.nonzero(vmirror == np.arange(V))[0]:
         present = set(skin_idx[v][skin_w[v] > 0].tolist())
-        for k in range(influences):
-            if skin_w[v, k] > 0 and int(jmirror[skin_idx[v, k]]) not in present:
-                skin_w[v, k] = 0.0
+        for slot in range(influences):
+            if skin_w[v, slot] > 0 and int(jmirror[skin_idx[v, slot]]) not in present:
+                skin_w[v, slot] = 0.0
         skin_w[v] /= skin_w[v].sum()
     # enforce exact weight symmetry: right vertices copy their mirror's (left) weights
     right = template[:, 0] < 0
@@ -362,19 +362,19 @@ def make_test_model(
     K = num_skeleton
     sk_basis = np.zeros((K, A))
     if K > 0:
-        sk_basis[0, [i for i, k in enumerate(kinds) if k == "length"]] = 0.05
+        sk_basis[0, [i for i, kind in enumerate(kinds) if kind == "length"]] = 0.05
         sk_basis[0, attr_names.index("scale_body")] = 0.03
     if K > 1:
-        for i, n in enumerate(attr_names):
-            if "arm" in n:
+        for i, attr in enumerate(attr_names):
+            if "arm" in attr:
                 sk_basis[1, i] = 0.06
     if K > 2:
-        for i, n in enumerate(attr_names):
-            if "leg" in n:
+        for i, attr in enumerate(attr_names):
+            if "leg" in attr:
                 sk_basis[2, i] = 0.06
-    for k in range(3, K):
+    for comp in range(3, K):
         half = rng.normal(0, 0.03, A)
-        sk_basis[k] = 0.5 * (half + half[amirror])
+        sk_basis[comp] = 0.5 * (half + half[amirror])
 
     arrays: dict[str, np.ndarray] = {
         "template": template.astype(np.float32),
@@ -484,7 +484,7 @@ def _test_correctives(parents, jmirror, skin_idx, skin_w, vmirror, template, c, 
         skin_w.reshape(-1),
     )
     signs = np.array([1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
-    built: dict[int, tuple[list[np.ndarray], np.ndarray, np.ndarray]] = {}
+    built: dict[int, tuple[list[tuple[dict[int, np.ndarray], np.ndarray]], np.ndarray]] = {}
 
     def mirror_unit(w_by_joint: dict[int, np.ndarray], offs: np.ndarray, verts: np.ndarray):
         mw = {int(jmirror[j]): w * signs for j, w in w_by_joint.items()}
