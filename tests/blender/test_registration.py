@@ -1,5 +1,7 @@
 """Register/unregister cleanliness; works after read_factory_settings and after save + reopen."""
 
+from pathlib import Path
+
 import bpy
 import numpy as np
 import pytest
@@ -126,6 +128,9 @@ def test_one_cache_policy(test_model_path):
     for name in ("models", "measurers", "rig_fingerprints"):
         assert by_name[name].lifetime == caches.Lifetime.MODEL, name
     assert by_name["bone_orders"] and by_name["live_correctives"] and by_name["models"]
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "architecture.md").read_text()
+    for name in by_name:  # the policy is documented cache by cache
+        assert f"| `{name}`" in doc, f"docs/architecture.md does not list the cache {name!r}"
     registration.on_reset()
     assert not any(c for c in caches.registered() if c.lifetime == caches.Lifetime.BLEND)
     assert by_name["models"]
