@@ -26,6 +26,7 @@ from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path, posing
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
+from .drivers import duplicates
 from .drivers.correctives import bake, evaluator
 from .rig import builder
 
@@ -88,9 +89,12 @@ def _resolve(model) -> tuple[Model, str]:
 
 
 def _rig(obj):
+    """The character of ``obj``. A linked duplicate (Alt+D) is made a character of its own first
+    (the UI does it from a timer; scripts get it here, before anything reads or writes it)."""
     rig = character.rig_of(obj)
     if rig is None:
         raise AtlasError(f"'{getattr(obj, 'name', obj)}' is not an ATLAS character")
+    duplicates.make_independent(rig)
     return rig
 
 

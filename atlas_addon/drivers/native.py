@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import bpy
 
-from ..core.driverplan import DriverPlan, DriverSpec
+from ..core import rigplan as rp
+from ..core.driverplan import DriverPlan, DriverSpec, plan_drivers
 from ..core.kinds import DriverOwner, VariableSource
 from ..log import get_logger
 
 log = get_logger(__name__)
 
-__all__ = ["apply_plan", "iter_character_drivers", "make_driver", "remove_drivers"]
+__all__ = ["apply_plan", "install", "iter_character_drivers", "make_driver", "remove_drivers"]
 
 
 def make_driver(
@@ -99,6 +100,14 @@ def remove_drivers(rig: bpy.types.Object, key: bpy.types.Key | None, plan: Drive
                 owner.animation_data.drivers.remove(fc)
                 n += 1
     return n
+
+
+def install(rig: bpy.types.Object, model, key: bpy.types.Key | None) -> int:
+    """Remove every driver of a character and create its planned ones from ``model`` (the shape-key
+    names are deterministic from the model, so the plan matches the body). Returns the driver count."""
+    plan = plan_drivers(model, rp.plan_mesh(model))
+    remove_drivers(rig, key)
+    return len(apply_plan(plan, rig, key))
 
 
 def iter_character_drivers(rig: bpy.types.Object, key: bpy.types.Key | None):

@@ -438,11 +438,8 @@ def rebuild_drivers(rig, model=None) -> int:
     if np.abs(rest - model.joint_rest_matrices).max() > 1e-4:
         raise AtlasModelError(f"the rest skeleton of '{rig.name}' differs from its model; recreate the character")
     body = character.body_of(rig)
-    plan = dp.plan_drivers(model, rp.plan_mesh(model))
-    key = body.data.shape_keys if body is not None else None
-    drivers_native.remove_drivers(rig, key)
-    fcs = drivers_native.apply_plan(plan, rig, key)
+    n = drivers_native.install(rig, model, body.data.shape_keys if body is not None else None)
     a.fingerprint = rp.rig_fingerprint(model)
     a.model_name = model.name
     rig.update_tag()
-    return len(fcs)
+    return n

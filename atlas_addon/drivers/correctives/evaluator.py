@@ -36,6 +36,7 @@ from ...core.kinds import CorrectiveTarget, Role
 from ...core.live import LiveCorrectives
 from ...core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
 from ...log import get_logger, log_once
+from .. import duplicates
 from . import sink
 
 log = get_logger(__name__)
@@ -115,6 +116,9 @@ def _entry(rig):
     if body is None or body.data.shape_keys is None:
         return None
     key = body.data.shape_keys
+    if body.data.users > 1 and duplicates.foreign_owner(rig, body) is not None:
+        _schedule_repair(rig)  # a linked duplicate: never write into a Key another character owns
+        return None
     kb = key.key_blocks.get(naming.CORRECTIVE_KEY)
     basis = key.key_blocks.get(naming.BASIS_KEY)
     if kb is None or basis is None:
@@ -168,7 +172,8 @@ def _resolve_sink(rig, body, e) -> None:
 
 
 def _schedule_repair(rig) -> None:
-    """Create/repair a character's nodes sink from a timer (never inside a depsgraph handler)."""
+    """Make a linked duplicate independent and create/repair a character's nodes sink, from a timer
+    (never inside a depsgraph handler)."""
     uid, rig_name = rig.session_uid, rig.name
     if uid in _REPAIR or bpy.app.background:
         return  # background scripts: the shape-key sink works; api.repair_correctives() upgrades
@@ -179,6 +184,7 @@ def _schedule_repair(rig) -> None:
         rig = bpy.data.objects.get(rig_name)
         if rig is not None and rig.type == "ARMATURE" and rig.atlas.role == Role.RIG:
             try:
+                duplicates.make_independent(rig)
                 repair(rig)
             except Exception:  # noqa: BLE001
                 log_once(log, f"repair:{rig_name}", f"ATLAS correctives: could not repair '{rig_name}'", exc_info=True)
