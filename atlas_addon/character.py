@@ -14,7 +14,7 @@ from .core import Params, caches, load_model, naming, ranges
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.kinds import IDENTITY_GROUPS, ParamGroup, Role
-from .core.rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
+from .core.rotation import channel_rotations, matrix_to_euler_xyz
 from .log import get_logger, log_once
 
 log = get_logger(__name__)
@@ -151,19 +151,30 @@ def _check_sizes(rig, model) -> None:
 
 
 def _pose_from_bones(rig, order: np.ndarray) -> np.ndarray:
+    """Joint-order Euler XYZ pose from the pose bones' rotation channels. Bones a user switched to
+    another rotation mode are converted by :func:`~atlas_addon.core.rotation.channel_rotations`, the
+    conversion the live correctives use too, so parameters and correctives always agree."""
     pose = armature_io.read_pose_rotations(rig, order)
-    for k, pb in enumerate(rig.pose.bones):  # bones a user switched to another rotation mode
-        if pb.rotation_mode == "XYZ":
-            continue
-        if pb.rotation_mode == "QUATERNION":
-            w, x, y, z = pb.rotation_quaternion
-            m = quat_xyzw_to_matrix(np.array([x, y, z, w]))
-        elif pb.rotation_mode == "AXIS_ANGLE":
-            m = np.array(pb.matrix_basis.to_3x3().normalized())
-        else:
-            m = np.array(pb.rotation_euler.to_matrix())
-        pose[order[k]] = matrix_to_euler_xyz(m)
+    modes = [pb.rotation_mode for pb in rig.pose.bones]
+    other = [k for k, m in enumerate(modes) if m != "XYZ"]
+    if other:
+        eul, quat, aa = armature_io.read_rotation_channels(rig)
+        rot = channel_rotations([modes[k] for k in other], eul[other], quat[other], aa[other])
+        pose[order[other]] = matrix_to_euler_xyz(rot)
     return pose
+
+
+def _object_rotation(obj) -> np.ndarray:
+    """Euler XYZ of an object's rotation channels in any rotation mode (same conversion as bones)."""
+    if obj.rotation_mode == "XYZ":
+        return np.array(obj.rotation_euler, dtype=np.float64)
+    rot = channel_rotations(
+        [obj.rotation_mode],
+        np.array([obj.rotation_euler], dtype=np.float32),
+        np.array([obj.rotation_quaternion], dtype=np.float32),
+        np.array([obj.rotation_axis_angle], dtype=np.float32),
+    )
+    return matrix_to_euler_xyz(rot[0])
 
 
 def get_params(rig, model=None) -> Params:
@@ -172,10 +183,7 @@ def get_params(rig, model=None) -> Params:
     _check_sizes(rig, model)
     a = rig.atlas
     order = bone_order(rig, model)
-    if rig.rotation_mode == "XYZ":
-        grot = np.array(rig.rotation_euler, dtype=np.float64)
-    else:
-        grot = matrix_to_euler_xyz(np.array(rig.matrix_basis.to_3x3().normalized()))
+    grot = _object_rotation(rig)
     return Params(
         shape=armature_io.read_values(a.shape),
         expression=armature_io.read_values(a.expression),

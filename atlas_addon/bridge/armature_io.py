@@ -13,6 +13,7 @@ __all__ = [
     "bone_order",
     "read_pose_matrices",
     "read_pose_rotations",
+    "read_rotation_channels",
     "read_values",
     "set_rotation_mode",
     "write_pose_rotations",
@@ -39,6 +40,24 @@ def read_pose_rotations(armature: bpy.types.Object, order: np.ndarray) -> np.nda
     out = np.zeros((n, 3))
     out[order] = buf.reshape(-1, 3)
     return out
+
+
+def read_rotation_channels(armature) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pose bones' rotation channels in bone order, float64: Euler (n, 3), quaternion WXYZ
+    (n, 4), axis-angle (angle, x, y, z) (n, 4). Each bone's rotation mode says which one counts."""
+    pbs = armature.pose.bones
+    n = len(pbs)
+    eul = np.empty(n * 3, dtype=np.float32)
+    quat = np.empty(n * 4, dtype=np.float32)
+    aa = np.empty(n * 4, dtype=np.float32)
+    pbs.foreach_get("rotation_euler", eul)
+    pbs.foreach_get("rotation_quaternion", quat)
+    pbs.foreach_get("rotation_axis_angle", aa)
+    return (
+        eul.reshape(n, 3).astype(np.float64),
+        quat.reshape(n, 4).astype(np.float64),
+        aa.reshape(n, 4).astype(np.float64),
+    )
 
 
 def set_rotation_mode(armature: bpy.types.Object, mode: str = "XYZ") -> None:

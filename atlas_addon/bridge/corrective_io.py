@@ -18,7 +18,6 @@ __all__ = [
     "read_bone_matrices",
     "read_key_coordinates",
     "read_point_vectors",
-    "read_rotation_channels",
     "write_key_coordinates",
     "write_point_vectors",
 ]
@@ -42,24 +41,6 @@ def read_bone_matrices(armature, prop: str, out: np.ndarray) -> np.ndarray:
     """``prop`` = "matrix" (armature space, evaluated) or "matrix_basis" (local channels)."""
     armature.pose.bones.foreach_get(prop, out)
     return out
-
-
-def read_rotation_channels(armature) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All pose bones' rotation channels in bone order, float64: Euler (n, 3), quaternion WXYZ
-    (n, 4), axis-angle (angle, x, y, z) (n, 4). Each bone's rotation mode says which one counts."""
-    pbs = armature.pose.bones
-    n = len(pbs)
-    eul = np.empty(n * 3, dtype=np.float32)
-    quat = np.empty(n * 4, dtype=np.float32)
-    aa = np.empty(n * 4, dtype=np.float32)
-    pbs.foreach_get("rotation_euler", eul)
-    pbs.foreach_get("rotation_quaternion", quat)
-    pbs.foreach_get("rotation_axis_angle", aa)
-    return (
-        eul.reshape(n, 3).astype(np.float64),
-        quat.reshape(n, 4).astype(np.float64),
-        aa.reshape(n, 4).astype(np.float64),
-    )
 
 
 def write_point_vectors(mesh, attribute: str, flat: np.ndarray) -> None:

@@ -7,6 +7,10 @@
 * The 6D feature of a rotation is its first two columns, column by column:
   ``[R00, R10, R20, R01, R11, R21]``.
 
+* :func:`channel_rotations` turns Blender's rotation channels (any ``rotation_mode``: quaternion,
+  axis-angle, the six Euler orders) into matrices exactly as Blender does — the one conversion used
+  wherever the add-on reads rotations (parameters, live correctives).
+
 All functions accept arbitrary leading batch dimensions.
 """
 
@@ -15,7 +19,11 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "EULER_ORDERS",
+    "ROTATION_MODES",
     "axis_angle_to_matrix",
+    "channel_rotations",
+    "euler_to_matrix",
     "euler_xyz_to_matrix",
     "matrix_to_euler_xyz",
     "matrix_to_quat_xyzw",
@@ -161,3 +169,69 @@ def orthonormalize(mat: np.ndarray) -> np.ndarray:
     u = u.copy()
     u[..., :, 2] *= d[..., None]
     return u @ vt
+
+
+#: Blender's Euler rotation modes; the letters are the order the axes are applied in ("XYZ": x first)
+EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+#: every Blender rotation mode of objects and pose bones
+ROTATION_MODES = ("QUATERNION", "AXIS_ANGLE", *EULER_ORDERS)
+
+
+def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros((*np.shape(angle), 3, 3))
+    i, j = (axis + 1) % 3, (axis + 2) % 3  # cyclic, so that every axis turns right-handed
+    out[..., axis, axis] = 1.0
+    out[..., i, i] = c
+    out[..., j, j] = c
+    out[..., j, i] = s
+    out[..., i, j] = -s
+    return out
+
+
+def euler_to_matrix(euler: np.ndarray, order: str = "XYZ") -> np.ndarray:
+    """Euler angles ``(..., 3)`` (x, y, z in radians, whatever the order) -> ``(..., 3, 3)``, the axes
+    applied in ``order`` (Blender's meaning: "ZXY" = z first, then x, then y)."""
+    e = np.asarray(euler, dtype=np.float64)
+    if order == "XYZ":
+        return euler_xyz_to_matrix(e)
+    if order not in EULER_ORDERS:
+        raise ValueError(f"unknown Euler order {order!r}")
+    axes = ["XYZ".index(c) for c in order]
+    r = _axis_rotation(axes[0], e[..., axes[0]])
+    for a in axes[1:]:
+        r = _axis_rotation(a, e[..., a]) @ r
+    return r
+
+
+def channel_rotations(modes, euler: np.ndarray, quaternion_wxyz: np.ndarray, axis_angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(n, 3, 3)`` of n Blender rotation channels, each by its own mode.
+
+    ``modes``: n rotation modes (:data:`ROTATION_MODES`); ``euler`` (n, 3); ``quaternion_wxyz`` (n, 4)
+    in Blender's (w, x, y, z) order; ``axis_angle`` (n, 4) as (angle, x, y, z). As Blender computes
+    them: quaternions are normalised (an all-zero one becomes (0, 1, 0, 0), 180° about X), axis-angle
+    axes are normalised (a zero axis gives the identity). Raises ValueError for an unknown mode.
+    """
+    modes = np.asarray(modes)
+    n = modes.shape[0]
+    out = np.empty((n, 3, 3))
+    for mode in np.unique(modes):
+        idx = np.nonzero(modes == mode)[0]
+        if mode == "QUATERNION":
+            q = np.asarray(quaternion_wxyz, dtype=np.float64)[idx]
+            zero = ~np.any(q != 0.0, axis=1)
+            q[zero] = (0.0, 1.0, 0.0, 0.0)
+            out[idx] = quat_xyzw_to_matrix(q[:, [1, 2, 3, 0]])
+        elif mode == "AXIS_ANGLE":
+            aa = np.asarray(axis_angle, dtype=np.float64)[idx]
+            axis = aa[:, 1:]
+            ok = np.linalg.norm(axis, axis=1) > 1e-35
+            rot = np.broadcast_to(np.eye(3), (idx.size, 3, 3)).copy()
+            if ok.any():
+                rot[ok] = axis_angle_to_matrix(axis[ok], aa[ok, 0])
+            out[idx] = rot
+        elif mode in EULER_ORDERS:
+            out[idx] = euler_to_matrix(np.asarray(euler, dtype=np.float64)[idx], str(mode))
+        else:
+            raise ValueError(f"unknown rotation mode {mode!r}")
+    return out

@@ -5,11 +5,12 @@ import bpy
 import numpy as np
 import pytest
 from atlas_bpy_helpers import random_params
+from mathutils import Matrix
 
 from atlas_addon import api, character, registration
 from atlas_addon.core import Params, naming
 from atlas_addon.core.posing import local_rotations
-from atlas_addon.core.rotation import matrix_to_euler_xyz
+from atlas_addon.core.rotation import ROTATION_MODES, channel_rotations, euler_xyz_to_matrix, matrix_to_euler_xyz
 from atlas_addon.drivers.correctives import bake, evaluator
 
 TOL = 1e-5
@@ -401,3 +402,86 @@ def test_bake_uses_the_characters_own_scene_and_logs_progress(corr_model_path, m
     assert any("baking correctives of 'Elsewhere': 100%" in r.getMessage() for r in caplog.records)
     home.frame_set(3)
     np.testing.assert_allclose(api.evaluated_vertices(rig), live, atol=TOL)
+
+
+def _blender_rotations(rig) -> np.ndarray:
+    """Blender's own local rotation of every pose bone (matrix_basis without its driven scale)."""
+    m = np.array([np.array(pb.matrix_basis)[:3, :3] for pb in rig.pose.bones])
+    return m / np.linalg.norm(m, axis=1, keepdims=True)
+
+
+def _channels(rig):
+    from atlas_addon.bridge import armature_io
+
+    return [pb.rotation_mode for pb in rig.pose.bones], *armature_io.read_rotation_channels(rig)
+
+
+@pytest.mark.parametrize("mode", ROTATION_MODES)
+def test_every_rotation_mode_gives_the_same_pose_and_correctives(corr_model_path, model, rng, mode):
+    """Parameter reading and the live correctives use one conversion (core.rotation.channel_rotations):
+    for every rotation mode they agree with Blender's own matrices and with Model.forward."""
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    p = random_params(model, rng, pose_scale=0.5)
+    api.set_params(rig, p)
+    _update()
+    want_rot = euler_xyz_to_matrix(api.get_params(rig).pose)
+    want_offsets = api.corrective_offsets(rig).copy()
+    for pb in rig.pose.bones:  # the same rotations expressed in ``mode``
+        m = pb.matrix_basis.copy()
+        pb.rotation_mode = mode
+        pb.matrix_basis = m
+    g = rig.matrix_basis.copy()
+    rig.rotation_mode = mode
+    rig.matrix_basis = g
+    _update()
+    np.testing.assert_allclose(channel_rotations(*_channels(rig)), _blender_rotations(rig), atol=2e-6)
+    q = api.get_params(rig)
+    order = character.bone_order(rig, model)
+    np.testing.assert_allclose(euler_xyz_to_matrix(q.pose), want_rot, atol=2e-6)
+    np.testing.assert_allclose(
+        euler_xyz_to_matrix(q.global_rotation), euler_xyz_to_matrix(p.global_rotation), atol=2e-6
+    )
+    assert np.abs(_key_offsets(rig) - want_offsets).max() < 1e-5
+    np.testing.assert_allclose(api.evaluated_vertices(rig), model.forward(q, correctives=True).vertices, atol=TOL)
+    # animated in this mode: frame changes are predicted from the channels, and the prediction holds
+    path = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
+    other = random_params(model, rng, pose_scale=0.5).pose
+    for frame, pose in ((1, q.pose), (9, other)):
+        rot = euler_xyz_to_matrix(pose)
+        for k, pb in enumerate(rig.pose.bones):
+            basis = np.array(pb.matrix_basis)
+            basis[:3, :3] = rot[order[k]] * np.linalg.norm(basis[:3, :3], axis=0)  # keep the driven scale
+            pb.matrix_basis = Matrix(basis.tolist())
+            pb.keyframe_insert(path, frame=frame)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    before = dict(evaluator.stats(rig))
+    for f in (3, 6):
+        scene.frame_set(f)
+        np.testing.assert_allclose(
+            api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+        )
+    after = evaluator.stats(rig)
+    assert after["predicted"] >= before["predicted"] + 2
+    assert after["verified_rewrites"] == before["verified_rewrites"]  # the channel conversion was right
+
+
+def test_degenerate_rotation_channels_convert_as_blender_does(test_model_path):
+    rig = api.create_human(bpy.context, model=test_model_path)
+    cases = [
+        ("QUATERNION", "rotation_quaternion", (0.0, 0.0, 0.0, 0.0)),  # Blender: 180° about X
+        ("QUATERNION", "rotation_quaternion", (2.0, 0.5, -1.0, 0.25)),  # not normalised
+        ("AXIS_ANGLE", "rotation_axis_angle", (1.0, 0.0, 0.0, 0.0)),  # zero axis: identity
+        ("AXIS_ANGLE", "rotation_axis_angle", (0.7, 0.0, 3.0, 4.0)),  # axis not normalised
+        ("ZYX", "rotation_euler", (0.3, -1.2, 2.5)),
+    ]
+    for pb, (mode, prop, value) in zip(rig.pose.bones, cases):
+        pb.rotation_mode = mode
+        setattr(pb, prop, value)
+    _update()
+    n = len(cases)
+    modes, eul, quat, aa = _channels(rig)
+    got = channel_rotations(modes[:n], eul[:n], quat[:n], aa[:n])
+    np.testing.assert_allclose(got, _blender_rotations(rig)[:n], atol=2e-6)
+    pose = api.get_params(rig).pose
+    assert np.all(np.isfinite(pose))

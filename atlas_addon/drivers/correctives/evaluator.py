@@ -29,12 +29,12 @@ import numpy as np
 from bpy.app.handlers import persistent
 
 from ... import character
-from ...bridge import anim_io
+from ...bridge import anim_io, armature_io
 from ...bridge import corrective_io as cio
 from ...core import caches, naming
 from ...core.kinds import CorrectiveTarget, Role
 from ...core.live import LiveCorrectives
-from ...core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
+from ...core.rotation import channel_rotations
 from ...log import get_logger, log_once
 from .. import duplicates
 from . import sink
@@ -43,7 +43,6 @@ log = get_logger(__name__)
 
 #: feature changes below this (≈ 1e-5 rad) do not trigger a rewrite
 VERIFY_TOLERANCE = 1e-5
-_EULER_ORDERS = {"XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"}
 
 
 class _Entry:
@@ -344,40 +343,20 @@ def _predictable(rig, e: _Entry) -> bool:
 
 
 def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None:
-    """Host-order local rotations from the rotation channels (f-curves at ``frame`` override)."""
+    """Host-order local rotations from the rotation channels (f-curves at ``frame`` override), by
+    :func:`~atlas_addon.core.rotation.channel_rotations` (the conversion parameter reading uses)."""
     pbs = rig.pose.bones
     n = len(pbs)
-    eul, quat, aa = cio.read_rotation_channels(rig)
+    eul, quat, aa = armature_io.read_rotation_channels(rig)
     if frame is not None:
         for bone, kind, idx, fc in _rotation_fcurves(rig, e):
             (eul, quat, aa)[kind][bone, idx] = fc.evaluate(frame)
     if e.modes is None or len(e.modes) != n:
         e.modes = tuple(pb.rotation_mode for pb in pbs)
-    modes = e.modes
-    rot = np.empty((n, 3, 3))
-    xyz = np.array([m == "XYZ" for m in modes])
-    rot[xyz] = euler_xyz_to_matrix(eul[xyz])
-    for i, m in enumerate(modes):
-        if m == "XYZ":
-            continue
-        if m == "QUATERNION":
-            w, x, y, z = quat[i]
-            if w * w + x * x + y * y + z * z < 1e-20:
-                rot[i] = np.eye(3)
-            else:
-                rot[i] = quat_xyzw_to_matrix(np.array([x, y, z, w]))
-        elif m == "AXIS_ANGLE":
-            ax = aa[i, 1:]
-            rot[i] = np.eye(3) if np.linalg.norm(ax) < 1e-12 else axis_angle_to_matrix(ax, aa[i, 0])
-        elif m in _EULER_ORDERS:
-            mats = {c: axis_angle_to_matrix(np.eye(3)[k], eul[i, k]) for k, c in enumerate("XYZ")}
-            r = np.eye(3)
-            for c in m:  # Blender euler order string = order of application
-                r = mats[c] @ r
-            rot[i] = r
-        else:
-            return None
-    return rot
+    try:
+        return channel_rotations(e.modes, eul, quat, aa)
+    except ValueError:  # a rotation mode this Blender has and we do not know: verify pass only
+        return None
 
 
 def _predict(scene, depsgraph, frame_change: bool) -> None:
