@@ -25,10 +25,12 @@ from . import character
 from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path, posing
 from .core.errors import AtlasError, AtlasModelError, ParamsError
+from .core.kinds import CorrectiveTarget, Role
 from .core.measure import Measurements, measure
 from .drivers import duplicates
 from .drivers.correctives import bake, evaluator
-from .rig import builder
+from .drivers.correctives import sink as corrective_sink
+from .rig import builder, repair
 
 __all__ = [
     "AtlasError",
@@ -47,8 +49,12 @@ __all__ = [
     "model_of",
     "pose_preset",
     "presets",
+    "problems",
     "randomize",
     "rebuild_drivers",
+    "remove_character",
+    "remove_orphans",
+    "repair_character",
     "repair_correctives",
     "reset_params",
     "sample",
@@ -282,3 +288,45 @@ def repair_correctives(armature) -> bool:
 
 def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
+
+
+# ------------------------------------------------------------------ health and clean-up
+def problems(armature) -> list[str]:
+    """What is broken on a character ([] when whole); the handlers report each problem once."""
+    rig = _rig(armature)
+    out = character.problems(rig, character.model_for(rig))
+    body = character.body_of(rig)
+    if body is not None and rig.atlas.has_correctives and rig.atlas.corrective_target == CorrectiveTarget.NODES:
+        helper = corrective_sink.helper_problem(rig, body)
+        if helper is not None and helper != "foreign":
+            out.append(helper)
+    return out
+
+
+def repair_character(armature) -> list[str]:
+    """Rebuild what is missing or wrong (body pointer, Armature modifier, shape keys and drivers,
+    corrective helper); returns what was repaired. Raises AtlasModelError for what needs a new character."""
+    return repair.repair_character(_rig(armature))
+
+
+def remove_character(armature) -> int:
+    """Delete a character: its armature, body, corrective helper and their data (other objects
+    parented to it are kept). Returns the number of datablocks removed."""
+    rig = _rig(armature)
+    objs = [rig, *[c for c in rig.children if c.atlas.role in (Role.BODY, Role.HELPER)]]
+    data = [o.data for o in objs if o.data is not None]
+    n = 0
+    for o in objs:
+        bpy.data.objects.remove(o)
+        n += 1
+    for d in data:
+        if d.users == 0:
+            getattr(bpy.data, "armatures" if isinstance(d, bpy.types.Armature) else "meshes").remove(d)
+            n += 1
+    return n + remove_orphans()
+
+
+def remove_orphans() -> int:
+    """Remove what deleted characters left behind (hidden corrective helpers, their meshes, unused
+    body meshes). The UI does it after deletions and every file load does it; scripts call this."""
+    return corrective_sink.remove_orphans()

@@ -30,6 +30,7 @@ __all__ = [
     "iter_rigs",
     "model_for",
     "preset_names_for",
+    "problems",
     "reset_params",
     "resolve_model",
     "rig_of",
@@ -61,14 +62,44 @@ def iter_rigs(scene):
 
 
 def body_of(rig):
-    """The body mesh of a rig (the ``atlas.body`` pointer, else a child with role BODY)."""
+    """The body mesh of a rig (the ``atlas.body`` pointer, else a child with role BODY: a wrong
+    pointer is reported once; :func:`atlas_addon.rig.repair.repair_character` fixes it)."""
     body = rig.atlas.body
     if body is not None and body.type == "MESH" and body.parent == rig:
         return body
     for child in rig.children:
         if child.type == "MESH" and child.atlas.role == Role.BODY:
+            if body is not None:  # (None: a character from before the pointer, or a mesh-only copy)
+                log_once(
+                    log,
+                    f"body-pointer:{rig.name}",
+                    f"'{rig.name}': atlas.body points at '{body.name}', not its body mesh; using '{child.name}' "
+                    "(Repair Character fixes the pointer)",
+                    level=logging.WARNING,
+                )
             return child
     return None
+
+
+def problems(rig, model=None) -> list[str]:
+    """What is broken on a character, for the user (read-only; [] when it is whole). The live
+    corrective sink is checked by :func:`atlas_addon.drivers.correctives.sink.helper_problem`."""
+    out = []
+    body = body_of(rig)
+    if body is None:
+        return ["it has no body mesh (recreate the character)"]
+    if rig.atlas.body != body:
+        out.append("its body pointer (atlas.body) does not point at its body mesh")
+    if not any(m.type == "ARMATURE" and m.object == rig for m in body.modifiers):
+        out.append("its body has no Armature modifier deforming it with this rig")
+    key = body.data.shape_keys
+    if key is None:
+        out.append("its body has no shape keys (they carry the shape drivers)")
+    elif naming.BASIS_KEY not in key.key_blocks or naming.CORRECTIVE_KEY not in key.key_blocks:
+        out.append("its body lost the Basis or the corrective shape key")
+    if model is not None and len(body.data.vertices) != model.num_vertices:
+        out.append(f"its body has {len(body.data.vertices)} vertices, its model {model.num_vertices}")
+    return out
 
 
 def _prefs_default_model() -> str:

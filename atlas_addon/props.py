@@ -112,6 +112,7 @@ ROLE_ITEMS = [
     (Role.NONE, "None", "Not part of an ATLAS character"),
     (Role.RIG, "Rig", "The armature of an ATLAS character (holds its parameters)"),
     (Role.BODY, "Body", "The body mesh of an ATLAS character"),
+    (Role.HELPER, "Helper", "Hidden mesh holding an ATLAS character's live corrective offsets"),
 ]
 
 

@@ -11,8 +11,8 @@ import bpy
 
 from . import operators, preferences, props, ui
 from .core import caches
-from .drivers.correctives import evaluator
-from .log import get_logger
+from .drivers.correctives import evaluator, sink
+from .log import get_logger, reset_log_once
 
 log = get_logger(__name__)
 
@@ -39,8 +39,22 @@ def on_reset(*_args):
         log.exception("ATLAS cache reset failed")
 
 
+@bpy.app.handlers.persistent
+def on_load_post(*_args):
+    """After a load: remove the hidden helpers of characters deleted before the file was saved (one
+    pass over the objects) and forget which character problems were reported (a new file's
+    characters are reported anew). Never raises."""
+    try:
+        reset_log_once("health:")
+        reset_log_once("body-pointer:")
+        sink.remove_orphans()
+    except Exception:
+        log.exception("ATLAS orphan clean-up failed")
+
+
 HANDLERS = (
     *((getattr(bpy.app.handlers, name), on_reset) for name in ("load_pre", "load_post", "undo_post", "redo_post")),
+    (bpy.app.handlers.load_post, on_load_post),
     # live pose correctives (atlas_addon/drivers/correctives/evaluator.py)
     *((getattr(bpy.app.handlers, name), fn) for name, fn in evaluator.HANDLERS),
 )

@@ -114,6 +114,7 @@ class Role(StrEnum):
     NONE = "NONE"
     RIG = "RIG"  # the armature of a character: holds its parameters
     BODY = "BODY"  # the body mesh of a character
+    HELPER = "HELPER"  # the hidden mesh holding a character's live corrective offsets
 
 
 class CorrectiveTarget(StrEnum):

@@ -214,6 +214,24 @@ class ATLAS_OT_rebuild_drivers(AtlasOperatorMixin, bpy.types.Operator):
         return {"FINISHED"}
 
 
+class ATLAS_OT_repair_character(AtlasOperatorMixin, bpy.types.Operator):
+    """Rebuild what is missing or wrong on the active character (body pointer, Armature modifier,
+    shape keys and drivers, corrective helper)"""
+
+    bl_idname = "atlas.repair_character"
+    bl_label = "Repair Character"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _rig_poll(context)
+
+    def run(self, context):
+        fixed = api.repair_character(character.active_rig(context))
+        self.report({"INFO"}, f"Repaired: {', '.join(fixed)}" if fixed else "Nothing to repair")
+        return {"FINISHED"}
+
+
 class ATLAS_OT_select_character(AtlasOperatorMixin, bpy.types.Operator):
     """Make the character's armature the active object"""
 
@@ -242,5 +260,6 @@ OPERATOR_CLASSES = (
     ATLAS_OT_pose_preset,
     ATLAS_OT_clear_pose,
     ATLAS_OT_rebuild_drivers,
+    ATLAS_OT_repair_character,
     ATLAS_OT_select_character,
 )

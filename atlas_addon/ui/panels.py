@@ -7,8 +7,10 @@ import bpy
 from .. import character, preferences
 from ..bridge import armature_io
 from ..core import Params
+from ..core.kinds import CorrectiveTarget
 from ..core.measure import measure
 from ..core.naming import expression_group
+from ..drivers.correctives import sink as corrective_sink
 from ..log import get_logger, log_once
 
 log = get_logger(__name__)
@@ -68,6 +70,18 @@ class ATLAS_PT_main(_AtlasPanel, bpy.types.Panel):
             box.label(text=msg[:120])
             box.prop(a, "model_path")
             return
+        problems = character.problems(rig, model)
+        body = character.body_of(rig)
+        if body is not None and a.has_correctives and a.corrective_target == CorrectiveTarget.NODES:
+            helper = corrective_sink.helper_problem(rig, body)
+            if helper is not None and helper != "foreign":
+                problems.append(helper)
+        if problems:
+            box = layout.box()
+            box.label(text="This character needs repair:", icon="ERROR")
+            for p in problems[:6]:
+                box.label(text=p[:120])
+            box.operator("atlas.repair_character", icon="TOOL_SETTINGS")
         if character.fingerprint_mismatch(rig, model):
             box = layout.box()
             box.label(text="Model file changed since this character was built", icon="ERROR")

@@ -24,6 +24,8 @@ Mechanism (one corrective shape key per character, rewritten from numpy):
 
 from __future__ import annotations
 
+import logging
+
 import bpy
 import numpy as np
 from bpy.app.handlers import persistent
@@ -78,6 +80,8 @@ _REPAIR = caches.cache("pending_repairs", caches.Lifetime.BLEND, "rig name per s
 
 class _Guard:
     busy = False  # re-entrancy guard of the handlers
+    objects = -1  # object count at the last verify pass (a drop = something was deleted)
+    sweep_queued = False
 
 
 def mark_dirty() -> None:
@@ -112,16 +116,20 @@ def _entry(rig):
         return None
 
     body = character.body_of(rig)
-    if body is None or body.data.shape_keys is None:
-        return None
+    if body is None:
+        return _off(rig, "body", "it has no body mesh")
     key = body.data.shape_keys
+    if key is None:
+        return _off(rig, "key", "its body has no shape keys")
     if body.data.users > 1 and duplicates.foreign_owner(rig, body) is not None:
         _schedule_repair(rig)  # a linked duplicate: never write into a Key another character owns
         return None
+    if not any(m.type == "ARMATURE" and m.object == rig for m in body.modifiers):
+        _report(rig, "armature", "its body has no Armature modifier deforming it with this rig")
     kb = key.key_blocks.get(naming.CORRECTIVE_KEY)
     basis = key.key_blocks.get(naming.BASIS_KEY)
     if kb is None or basis is None:
-        return None
+        return _off(rig, "keys", "its body lost the Basis or the corrective shape key")
     uid = rig.session_uid
     e = ENTRIES.get(uid)
     if (
@@ -131,11 +139,16 @@ def _entry(rig):
         or len(cio.key_points(kb)) != e.num_vertices
     ):
         model = character.model_for(rig)
-        if model.correctives is None or model.num_vertices != len(cio.key_points(kb)):
+        if model.correctives is None:
             return None
-        e = _Entry(rig, body, model)
-        if tuple(pb.name for pb in rig.pose.bones) != e.names:
-            return None
+        if model.num_vertices != len(cio.key_points(kb)):
+            return _off(
+                rig, "vertices", f"its body has {len(cio.key_points(kb))} vertices, its model {model.num_vertices}"
+            )
+        try:
+            e = _Entry(rig, body, model)
+        except KeyError as exc:  # a bone the model does not know (or one missing)
+            return _off(rig, "bones", f"its bones do not match its model ({exc})")
         _resolve_sink(rig, body, e)
         ENTRIES[uid] = e
     elif e.helper_name and not _helper_ok(rig, body, e):
@@ -146,7 +159,29 @@ def _entry(rig):
 
 def _helper_ok(rig, body, e) -> bool:
     h = rig.atlas.corrective_helper
-    return h is not None and h.name == e.helper_name and h.parent == rig and sink.MODIFIER in body.modifiers
+    return (
+        h is not None
+        and h.name == e.helper_name
+        and h.parent == rig
+        and sink.MODIFIER in body.modifiers
+        and len(h.data.vertices) == e.num_vertices
+    )
+
+
+def _report(rig, kind: str, problem: str, what: str = "") -> None:
+    """Tell the user once per character and problem (the handlers run on every update)."""
+    log_once(
+        log,
+        f"health:{rig.name}:{kind}",
+        f"ATLAS '{rig.name}': {problem}{what}; use Repair Character (api.repair_character)",
+        level=logging.WARNING,
+    )
+
+
+def _off(rig, kind: str, problem: str) -> None:
+    """Live correctives cannot run on this character: say so once and leave it alone (no entry)."""
+    _report(rig, kind, problem, ": its live pose correctives are off")
+    ENTRIES.pop(rig.session_uid, None)
 
 
 def _resolve_sink(rig, body, e) -> None:
@@ -156,8 +191,11 @@ def _resolve_sink(rig, body, e) -> None:
     if rig.atlas.corrective_target == CorrectiveTarget.SHAPE_KEY:
         e.helper_name = ""
         return
-    helper = sink.helper_of(rig, body)
+    problem = sink.helper_problem(rig, body)
+    helper = rig.atlas.corrective_helper if problem is None else None
     e.helper_name = helper.name if helper is not None else ""
+    if problem is not None and problem != "foreign":  # a Shift+D copy is expected, not a problem
+        _report(rig, "helper", problem, ": its live pose correctives use the shape-key sink (exact, slower)")
     if helper is None:
         mod = sink.modifier(body)
         if mod is not None and mod.node_group is not None:
@@ -207,6 +245,11 @@ def set_target(rig, target: str) -> None:
             sink.write_nodes(helper, np.zeros(len(helper.data.vertices) * 3, dtype=np.float32))
     ENTRIES.pop(rig.session_uid, None)
     rig.update_tag()
+
+
+def forget(rig) -> None:
+    """Drop a character's runtime state (after its data was rebuilt): the next update starts fresh."""
+    ENTRIES.pop(rig.session_uid, None)
 
 
 def repair(rig) -> bool:
@@ -399,7 +442,29 @@ def _predict(scene, depsgraph, frame_change: bool) -> None:
             )
 
 
+def _schedule_sweep() -> None:
+    """Deleted characters leave their hidden helper behind: remove orphans from a timer (cheap check
+    here, the work outside the handler). Background scripts: ``api.remove_orphans()``, and every
+    file load sweeps too (registration)."""
+    n = len(bpy.data.objects)
+    dropped = 0 <= n < _Guard.objects
+    _Guard.objects = n
+    if not dropped or _Guard.sweep_queued or bpy.app.background:
+        return
+    _Guard.sweep_queued = True
+
+    def run():
+        _Guard.sweep_queued = False
+        try:
+            sink.remove_orphans()
+        except Exception:  # noqa: BLE001
+            log_once(log, "sweep", "ATLAS: could not remove the helpers of deleted characters", exc_info=True)
+
+    bpy.app.timers.register(run, first_interval=0.0)
+
+
 def _verify(scene, depsgraph) -> None:
+    _schedule_sweep()
     if not _may_write(scene, depsgraph):
         return
     for rig in _scene_rigs(scene):

@@ -25,6 +25,7 @@ import numpy as np
 from ... import character
 from ...bridge import corrective_io as cio
 from ...core import naming
+from ...core.driverplan import ATTRIBUTE_PROPERTY
 from ...core.kinds import Role
 from ...log import get_logger
 
@@ -85,26 +86,42 @@ def modifier(body):
     return body.modifiers.get(MODIFIER)
 
 
-def helper_of(rig, body=None):
-    """The character's own helper object, or None (missing, wrong size, or not this rig's)."""
+def helper_problem(rig, body=None) -> str | None:
+    """Why the character has no working nodes sink (None if it has one). ``"foreign"`` means the
+    helper belongs to another character (a Shift+D copy: expected, repaired quietly); anything else
+    is a corrupted or missing piece, described for the user."""
     helper = rig.atlas.corrective_helper
-    if helper is None or helper.type != "MESH" or helper.parent != rig:
-        return None
+    if helper is None:
+        return "it has no corrective helper"
+    if helper.type != "MESH":
+        return f"its corrective helper '{helper.name}' is not a mesh"
+    if helper.parent != rig:
+        return "foreign"
     if body is None:
         body = character.body_of(rig)
-    if body is None or len(helper.data.vertices) != len(body.data.vertices):
-        return None
+    if body is None:
+        return "it has no body mesh"
+    if len(helper.data.vertices) != len(body.data.vertices):
+        return (
+            f"its corrective helper '{helper.name}' has {len(helper.data.vertices)} vertices, "
+            f"the body {len(body.data.vertices)}"
+        )
     mod = modifier(body)
     if mod is None or mod.node_group is None:
-        return None
+        return f"the body has no '{MODIFIER}' modifier"
     try:
         if mod[input_identifier(mod.node_group)] is not helper:
-            return None
+            return f"the body's '{MODIFIER}' modifier reads another object"
     except (KeyError, RuntimeError):
-        return None
+        return f"the body's '{MODIFIER}' modifier has no Offsets input"
     if ATTRIBUTE not in helper.data.attributes:
-        return None
-    return helper
+        return f"its corrective helper '{helper.name}' has no '{ATTRIBUTE}' attribute"
+    return None
+
+
+def helper_of(rig, body=None):
+    """The character's own helper object, or None (missing, wrong size, or not this rig's)."""
+    return rig.atlas.corrective_helper if helper_problem(rig, body) is None else None
 
 
 def ensure(rig) -> bool:
@@ -136,7 +153,7 @@ def ensure(rig) -> bool:
     helper.hide_viewport = True
     helper.hide_render = True
     helper.hide_select = True
-    helper.atlas.role = Role.NONE
+    helper.atlas.role = Role.HELPER
     rig.atlas.corrective_helper = helper
     ng = node_group()
     mod = modifier(body)
@@ -181,3 +198,46 @@ def remove(rig) -> None:
         if me is not None and me.users == 0:
             bpy.data.meshes.remove(me)
     rig.atlas.corrective_helper = None
+
+
+def _is_helper(obj) -> bool:
+    """A corrective helper object (role HELPER; files from before the role: the name and attribute)."""
+    if obj.type != "MESH":
+        return False
+    if obj.atlas.role == Role.HELPER:
+        return True
+    return obj.name.startswith(HELPER_PREFIX) and ATTRIBUTE in obj.data.attributes and not obj.data.polygons
+
+
+def orphan_helpers() -> list:
+    """Helper objects whose character is gone (deleted, or no longer pointing at them)."""
+    out = []
+    for obj in bpy.data.objects:
+        if not _is_helper(obj):
+            continue
+        owner = obj.parent
+        if owner is None or not character.is_rig(owner) or owner.atlas.corrective_helper != obj:
+            out.append(obj)
+    return out
+
+
+def remove_orphans() -> int:
+    """Delete orphaned helper objects and every zero-user helper or body mesh the add-on made (bodies
+    carry the ``atlas_attributes`` property on their Key). Not for depsgraph handlers. Returns the
+    number of datablocks removed."""
+    removed = 0
+    for obj in orphan_helpers():
+        bpy.data.objects.remove(obj)
+        removed += 1
+    for me in list(bpy.data.meshes):
+        if me.users or me.use_fake_user:
+            continue
+        key = me.shape_keys
+        ours_body = key is not None and ATTRIBUTE_PROPERTY in key
+        ours_helper = me.name.startswith(HELPER_PREFIX) and ATTRIBUTE in me.attributes
+        if ours_body or ours_helper:
+            bpy.data.meshes.remove(me)
+            removed += 1
+    if removed:
+        log.info("removed %d datablocks left behind by deleted ATLAS characters", removed)
+    return removed

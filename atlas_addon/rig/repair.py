@@ -1,0 +1,78 @@
+"""Repair a character whose parts were damaged or deleted by hand (issue 8 item 9).
+
+The handlers only *report* a broken character, once per problem, and leave it alone (they must not
+create data); this module rebuilds what is missing from the plans, as the builder's stages would:
+the body pointer, the Armature modifier, the shape keys and every driver, the live-corrective helper,
+and a linked duplicate's own data. What cannot be rebuilt in place (no body mesh, a body with another
+vertex count, bones that are not the model's joints) raises :class:`AtlasModelError` naming it.
+"""
+
+from __future__ import annotations
+
+from .. import character
+from ..bridge import mesh_io
+from ..core import rigplan as rp
+from ..core.errors import AtlasModelError
+from ..core.kinds import KeyKind
+from ..drivers import duplicates
+from ..drivers import native as drivers_native
+from ..drivers.correctives import evaluator
+from ..drivers.correctives import sink as corrective_sink
+from ..log import get_logger
+
+log = get_logger(__name__)
+
+__all__ = ["repair_character"]
+
+
+def repair_character(rig) -> list[str]:
+    """Rebuild what is missing or wrong on a character; returns what was repaired ([] = it was whole)."""
+    fixed: list[str] = []
+    if duplicates.make_independent(rig):
+        fixed.append("made a linked duplicate independent")
+    body = character.body_of(rig)
+    if body is None:
+        raise AtlasModelError(f"'{rig.name}' has no body mesh: recreate the character")
+    model = character.model_for(rig)
+    if len(body.data.vertices) != model.num_vertices:
+        raise AtlasModelError(
+            f"the body of '{rig.name}' has {len(body.data.vertices)} vertices, its model {model.num_vertices}: "
+            "recreate the character"
+        )
+    character.bone_order(rig, model)  # raises AtlasModelError for bones that are not the model's joints
+    if rig.atlas.body != body:
+        rig.atlas.body = body
+        fixed.append("body pointer")
+    mesh = rp.plan_mesh(model)
+    for spec in mesh.modifiers:  # the Armature modifier (after the corrective modifier, which comes first)
+        mods = [m for m in body.modifiers if m.type == spec.type]
+        if not mods:
+            mod = body.modifiers.new(spec.name, spec.type)
+            for k, v in spec.settings.items():
+                setattr(mod, k, v)
+            mods = [mod]
+            fixed.append(f"{spec.type.title()} modifier")
+        if mods[0].object != rig:
+            mods[0].object = rig
+            fixed.append("Armature modifier target")
+    key = body.data.shape_keys
+    missing = [s for s in mesh.shape_keys if key is None or s.name not in key.key_blocks]
+    if missing:
+        mesh_io.add_shape_keys(
+            body,
+            missing,
+            lambda s: None if s.kind in (KeyKind.BASIS, KeyKind.CORRECTIVE) else rp.shape_key_coordinates(model, s),
+        )
+        fixed.append(f"{len(missing)} shape keys")
+    if missing or not any(True for _ in drivers_native.iter_character_drivers(rig, body.data.shape_keys)):
+        n = drivers_native.install(rig, model, body.data.shape_keys)
+        fixed.append(f"{n} drivers")
+    character.apply_corrective_flag(rig)
+    if rig.atlas.has_correctives and corrective_sink.helper_problem(rig, body) is not None:
+        corrective_sink.ensure(rig)
+        fixed.append("corrective helper")
+    evaluator.forget(rig)
+    rig.update_tag()
+    if fixed:
+        log.info("repaired '%s': %s", rig.name, ", ".join(fixed))
+    return fixed
