@@ -49,9 +49,9 @@ class _Layout:
 def bench_model(path: str, label: str, repeat: int) -> dict:
     import bpy
 
-    from atlas_addon import api
+    from atlas_addon import api, character
     from atlas_addon.core import load_model
-    from atlas_addon.rig import builder, character
+    from atlas_addon.rig import builder
     from atlas_addon.ui.panels import PANEL_CLASSES
 
     model = load_model(path)
