@@ -22,7 +22,8 @@ from bpy.props import (
 )
 
 from . import character
-from .core import rigplan as _rp
+from .core import caches, ranges
+from .core.kinds import CorrectiveTarget, Role
 from .drivers.correctives import evaluator
 from .log import get_logger, log_once
 from .rig import hands as hand_pose
@@ -41,10 +42,10 @@ class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
         name="Value",
         description="Surface shape coefficient (unit variance)",
         default=0.0,
-        min=_rp.SHAPE_RANGE[0],
-        max=_rp.SHAPE_RANGE[1],
-        soft_min=_rp.SHAPE_SOFT_RANGE[0],
-        soft_max=_rp.SHAPE_SOFT_RANGE[1],
+        min=ranges.SHAPE_RANGE[0],
+        max=ranges.SHAPE_RANGE[1],
+        soft_min=ranges.SHAPE_SOFT_RANGE[0],
+        soft_max=ranges.SHAPE_SOFT_RANGE[1],
         precision=3,
         step=10,
         update=_tag_owner,
@@ -56,10 +57,10 @@ class ATLAS_PG_expression_value(bpy.types.PropertyGroup):
         name="Value",
         description="Expression weight (0 = neutral, 1 = full)",
         default=0.0,
-        min=_rp.EXPRESSION_RANGE[0],
-        max=_rp.EXPRESSION_RANGE[1],
-        soft_min=_rp.EXPRESSION_RANGE[0],
-        soft_max=_rp.EXPRESSION_RANGE[1],
+        min=ranges.EXPRESSION_RANGE[0],
+        max=ranges.EXPRESSION_RANGE[1],
+        soft_min=ranges.EXPRESSION_RANGE[0],
+        soft_max=ranges.EXPRESSION_RANGE[1],
         precision=3,
         step=5,
         update=_tag_owner,
@@ -71,10 +72,10 @@ class ATLAS_PG_latent_value(bpy.types.PropertyGroup):
         name="Value",
         description="Skeleton latent coefficient (unit variance)",
         default=0.0,
-        min=_rp.LATENT_RANGE[0],
-        max=_rp.LATENT_RANGE[1],
-        soft_min=_rp.LATENT_SOFT_RANGE[0],
-        soft_max=_rp.LATENT_SOFT_RANGE[1],
+        min=ranges.LATENT_RANGE[0],
+        max=ranges.LATENT_RANGE[1],
+        soft_min=ranges.LATENT_SOFT_RANGE[0],
+        soft_max=ranges.LATENT_SOFT_RANGE[1],
         precision=3,
         step=10,
         update=_tag_owner,
@@ -87,10 +88,10 @@ class ATLAS_PG_attribute_value(bpy.types.PropertyGroup):
         description="Direct skeletal attribute offset: length attributes are fractions of the "
         "rest bone (0.1 = 10% longer), scale attributes log2 units (1 = twice as large)",
         default=0.0,
-        min=_rp.ATTRIBUTE_RANGE[0],
-        max=_rp.ATTRIBUTE_RANGE[1],
-        soft_min=_rp.ATTRIBUTE_SOFT_RANGE[0],
-        soft_max=_rp.ATTRIBUTE_SOFT_RANGE[1],
+        min=ranges.ATTRIBUTE_RANGE[0],
+        max=ranges.ATTRIBUTE_RANGE[1],
+        soft_min=ranges.ATTRIBUTE_SOFT_RANGE[0],
+        soft_max=ranges.ATTRIBUTE_SOFT_RANGE[1],
         precision=3,
         step=1,
         update=_tag_owner,
@@ -173,14 +174,15 @@ def _on_correctives(self, context):
 
 
 ROLE_ITEMS = [
-    ("NONE", "None", "Not part of an ATLAS character"),
-    ("RIG", "Rig", "The armature of an ATLAS character (holds its parameters)"),
-    ("BODY", "Body", "The body mesh of an ATLAS character"),
+    (Role.NONE, "None", "Not part of an ATLAS character"),
+    (Role.RIG, "Rig", "The armature of an ATLAS character (holds its parameters)"),
+    (Role.BODY, "Body", "The body mesh of an ATLAS character"),
+    (Role.HELPER, "Helper", "Hidden mesh holding an ATLAS character's live corrective offsets"),
 ]
 
 
 class ATLAS_PG_character(bpy.types.PropertyGroup):
-    role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
+    role: EnumProperty(name="Role", items=ROLE_ITEMS, default=Role.NONE)
     model_path: StringProperty(
         name="Model File",
         subtype="FILE_PATH",
@@ -201,16 +203,16 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
     has_correctives: BoolProperty(name="Has Correctives", default=False, description="The model ships pose correctives")
     corrective_target: EnumProperty(
         name="Corrective Target",
-        default="NODES",
+        default=CorrectiveTarget.NODES,
         update=_on_corrective_target,
         items=[
             (
-                "NODES",
+                CorrectiveTarget.NODES,
                 "Geometry Nodes",
                 "Fast: offsets in a hidden helper mesh, added by the body's first modifier (+0.1 ms per update)",
             ),
             (
-                "SHAPE_KEY",
+                CorrectiveTarget.SHAPE_KEY,
                 "Shape Key",
                 (
                     "Rewrite the body's ATLAS_corrective shape key (Blender re-copies every "
@@ -260,7 +262,10 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
     )
 
 
-_PRESET_ITEMS: dict[str, list] = {}
+# Blender requires a reference to dynamic enum items for as long as they are shown
+_PRESET_ITEMS = caches.cache(
+    "preset_enum_items", caches.Lifetime.BLEND, "Create panel preset items by model path ('//' is per file)"
+)
 
 
 def _preset_items(self, context):
@@ -272,7 +277,7 @@ def _preset_items(self, context):
         # androgynous mean; the mean body stays available
         items = [(n, n.replace("_", " ").title(), f"Preset '{n}'") for n in names]
         items.append(("NONE", "Mean Body", "The model's mean body (all parameters zero)"))
-        _PRESET_ITEMS[path] = items  # keep a reference: Blender requires it for dynamic enums
+        _PRESET_ITEMS[path] = items
     return items
 
 

@@ -2,14 +2,17 @@
 
 ``register()`` registers :data:`CLASSES` in order (PropertyGroups → preferences → operators →
 panels), adds the pointer properties and the persistent handlers; ``unregister()`` is its exact
-reverse. Register → unregister → register in one process leaves nothing behind (tested).
+reverse and drops every runtime cache. Register → unregister → register in one process leaves
+nothing behind (tested). :func:`on_reset` is the only handler that clears caches
+(:mod:`atlas_addon.core.caches`: BLEND caches on load, undo and redo).
 """
 
 import bpy
 
-from . import character, operators, preferences, props, ui
-from .drivers.correctives import evaluator
-from .log import get_logger
+from . import operators, preferences, props, ui
+from .core import caches
+from .drivers.correctives import evaluator, sink
+from .log import get_logger, reset_log_once
 
 log = get_logger(__name__)
 
@@ -27,20 +30,31 @@ POINTERS = (
 
 
 @bpy.app.handlers.persistent
-def _on_load_post(*_args):
-    """After a file load: drop runtime caches keyed by object pointers (cheap, never raises)."""
+def on_reset(*_args):
+    """load_pre / load_post / undo_post / redo_post: drop the BLEND caches, whose entries may describe
+    replaced datablocks (cheap, never raises)."""
     try:
-        from .ui import panels
-
-        character.clear_caches()
-        panels.clear_caches()
-        props.clear_preset_cache()
+        caches.clear(caches.Lifetime.BLEND)
     except Exception:
-        log.exception("ATLAS load_post handler failed")
+        log.exception("ATLAS cache reset failed")
+
+
+@bpy.app.handlers.persistent
+def on_load_post(*_args):
+    """After a load: remove the hidden helpers of characters deleted before the file was saved (one
+    pass over the objects) and forget which character problems were reported (a new file's
+    characters are reported anew). Never raises."""
+    try:
+        reset_log_once("health:")
+        reset_log_once("body-pointer:")
+        sink.remove_orphans()
+    except Exception:
+        log.exception("ATLAS orphan clean-up failed")
 
 
 HANDLERS = (
-    (bpy.app.handlers.load_post, _on_load_post),
+    *((getattr(bpy.app.handlers, name), on_reset) for name in ("load_pre", "load_post", "undo_post", "redo_post")),
+    (bpy.app.handlers.load_post, on_load_post),
     # live pose correctives (atlas_addon/drivers/correctives/evaluator.py)
     *((getattr(bpy.app.handlers, name), fn) for name, fn in evaluator.HANDLERS),
 )
@@ -75,6 +89,5 @@ def unregister() -> None:
             delattr(owner, attr)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
-    character.clear_caches()
-    evaluator.clear()
+    caches.clear()
     _registered = False

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .naming import joint_side, name_tokens
 from .params import Params
-from .rigplan import joint_side, name_tokens
 
 __all__ = [
     "FINGERS",

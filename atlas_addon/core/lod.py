@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import caches
 from .rigplan import mesh_topology, vertex_group_weights
 
 __all__ = ["FULL", "LodMesh", "lod_mesh", "lod_uvs", "map_offsets", "normalize_name"]
@@ -176,15 +177,16 @@ def lod_uvs_by_candidates(faces, index, weights, polys_of, uv_in) -> np.ndarray:
     return out
 
 
-_CACHE: dict[tuple[int, str], tuple[object, LodMesh]] = {}
+_CACHE = caches.model_cache("lod_meshes", "LodMesh (mapped template, skin, UVs) per model and LOD name")
 
 
 def lod_mesh(model, name: str | None) -> LodMesh:
     """The :class:`LodMesh` of ``name`` ("" / None / "full" = the full mesh). Cached per model."""
     name = normalize_name(model, name)
-    hit = _CACHE.get((id(model), name))
-    if hit is not None and hit[0] is model:
-        return hit[1]
+    per_model = _CACHE.setdefault(model, {})
+    hit = per_model.get(name)
+    if hit is not None:
+        return hit
     if name == FULL:
         sizes, corners, uvs = mesh_topology(model)
         mesh = LodMesh(
@@ -208,5 +210,5 @@ def lod_mesh(model, name: str | None) -> LodMesh:
             w,
             _skin(model, idx, w),
         )
-    _CACHE[(id(model), name)] = (model, mesh)
+    per_model[name] = mesh
     return mesh

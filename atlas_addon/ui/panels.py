@@ -4,8 +4,10 @@ hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_
 
 import bpy
 
-from .. import character
-from ..core import rigplan as rp
+from .. import character, preferences
+from ..core.kinds import CorrectiveTarget
+from ..core.naming import expression_group
+from ..drivers.correctives import sink as corrective_sink
 from ..log import get_logger, log_once
 from . import artist_panels
 
@@ -14,13 +16,7 @@ log = get_logger(__name__)
 DEFAULT_SHAPE_SLIDERS = 10
 
 
-def clear_caches() -> None:
-    pass  # measurement caches live in core.measure (keyed by model); nothing per object here
-
-
 def _prefs():
-    from .. import preferences
-
     return preferences.get_preferences()
 
 
@@ -72,6 +68,18 @@ class ATLAS_PT_main(_AtlasPanel, bpy.types.Panel):
             box.label(text=msg[:120])
             box.prop(a, "model_path")
             return
+        problems = character.problems(rig, model)
+        body = character.body_of(rig)
+        if body is not None and a.has_correctives and a.corrective_target == CorrectiveTarget.NODES:
+            helper = corrective_sink.helper_problem(rig, body)
+            if helper is not None and helper != "foreign":
+                problems.append(helper)
+        if problems:
+            box = layout.box()
+            box.label(text="This character needs repair:", icon="ERROR")
+            for p in problems[:6]:
+                box.label(text=p[:120])
+            box.operator("atlas.repair_character", icon="TOOL_SETTINGS")
         if character.fingerprint_mismatch(rig, model):
             box = layout.box()
             box.label(text="Model file changed since this character was built", icon="ERROR")
@@ -201,7 +209,7 @@ class ATLAS_PT_face(_CharacterPanel, bpy.types.Panel):
         op.group = "EXPRESSION"
         by_group: dict[str, list] = {}
         for item in a.expression:
-            by_group.setdefault(rp.expression_group(item.name), []).append(item)
+            by_group.setdefault(expression_group(item.name), []).append(item)
         for ui in a.expression_groups_ui:
             items = by_group.get(ui.name, [])
             box = _group_box(layout, ui, ui.name, len(items), "EXPRESSION_GROUP")

@@ -9,6 +9,7 @@
 """
 
 from .definitions import GIRTHS, LENGTHS, MEASUREMENT_NAMES, label, unit_kind
+from .measurer import _MEASURERS as _MEASURERS  # the registry cache (tests look at it)
 from .measurer import Evaluation, Loop, Measurements, Measurer, measure, measurer_for, skeleton_key
 from .solver import SolveReport, TargetResult, parse_targets, solve_measurements
 

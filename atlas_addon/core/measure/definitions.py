@@ -51,7 +51,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Role:
-    """A joint found by name tokens (``rigplan.name_tokens``): any of ``words``, none of ``exclude``;
+    """A joint found by name tokens (``naming.name_tokens``): any of ``words``, none of ``exclude``;
     ``sided`` roles are looked up once per side (L, R). ``lowest`` picks the first match in joint
     order (parents precede children) — e.g. the lowest neck joint."""
 

@@ -26,9 +26,11 @@ from typing import Any
 
 import numpy as np
 
+from .. import caches
 from ..kinematics import forward_kinematics
+from ..naming import joint_side, name_tokens
 from ..params import Params
-from ..rigplan import arm_chains, joint_side, name_tokens
+from ..posing import arm_chains
 from . import definitions as defs
 from .geometry import (
     edge_faces,
@@ -800,16 +802,15 @@ class Measurer:
         return self.evaluate(params, loops=True).loops
 
 
-_MEASURERS: dict[int, Measurer] = {}
+_MEASURERS = caches.model_cache("measurers", "a Measurer (landmarks, levels, cached results) per model")
 
 
 def measurer_for(model) -> Measurer:
-    """The :class:`Measurer` of a model object (built once and kept)."""
-    key = id(model)
-    m = _MEASURERS.get(key)
-    if m is None or m.model is not model:
+    """The :class:`Measurer` of a model object (built once and kept, registry cache ``measurers``)."""
+    m = _MEASURERS.get(model)
+    if m is None:
         m = Measurer(model)
-        _MEASURERS[key] = m
+        _MEASURERS[model] = m
     return m
 
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import caches
 from ..errors import ParamsError
 from ..params import Params
 from . import definitions as defs
@@ -166,11 +167,10 @@ def measurement_ranges(measurer: Measurer, bound: float = 3.0) -> dict[str, tupl
     """Range (m) of every measurement under the prior: the mean body's value ± ``bound`` standard
     deviations, the deviation propagated through the measurements' Jacobian with respect to the
     latents (first order). Targets outside are unreachable "within the prior"."""
-    key = ("ranges", float(bound))
-    hit = _RANGES.get(id(measurer))
-    if hit is not None and hit[0] is measurer and key in hit[1]:
-        return hit[1][key]
     model = measurer.model
+    per_model = _RANGES.setdefault(model, {})
+    if float(bound) in per_model:
+        return per_model[float(bound)]
     K, A = model.num_skeleton, model.num_attributes
     mean, _std = _prior(model)
     if "prior_covariance" in model.arrays:
@@ -182,14 +182,11 @@ def measurement_ranges(measurer: Measurer, bound: float = 3.0) -> dict[str, tupl
     J = np.concatenate([ev.jacobian[:, :K], ev.jacobian[:, K + A :]], axis=1)
     sd = np.sqrt(np.clip(np.einsum("mi,ij,mj->m", J, C, J), 0.0, None))
     out = {n: (float(v - bound * s_), float(v + bound * s_)) for n, v, s_ in zip(ev.names, ev.values, sd)}
-    if hit is None or hit[0] is not measurer:
-        hit = (measurer, {})
-        _RANGES[id(measurer)] = hit
-    hit[1][key] = out
+    per_model[float(bound)] = out
     return out
 
 
-_RANGES: dict[int, tuple[Measurer, dict]] = {}
+_RANGES = caches.model_cache("measurement_ranges", "each measurement's prior range (m) per model and bound")
 
 
 def _validate_targets(measurer: Measurer, targets: dict[str, float]) -> dict[str, float]:
