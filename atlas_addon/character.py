@@ -97,9 +97,18 @@ def problems(rig, model=None) -> list[str]:
         out.append("its body has no shape keys (they carry the shape drivers)")
     elif naming.BASIS_KEY not in key.key_blocks or naming.CORRECTIVE_KEY not in key.key_blocks:
         out.append("its body lost the Basis or the corrective shape key")
-    if model is not None and len(body.data.vertices) != model.num_vertices:
-        out.append(f"its body has {len(body.data.vertices)} vertices, its model {model.num_vertices}")
+    if model is not None and len(body.data.vertices) != expected_vertices(rig, model):
+        out.append(f"its body has {len(body.data.vertices)} vertices, its model {expected_vertices(rig, model)}")
     return out
+
+
+def expected_vertices(rig, model) -> int:
+    """How many vertices the character's body should have: its model's, or those of the level of
+    detail it uses (``Object.atlas.lod``, see atlas_addon.rig.lod)."""
+    name = rig.atlas.lod
+    if name and name in model.lod_names:
+        return int(model.lod(name)[1].shape[0])
+    return model.num_vertices
 
 
 def _prefs_default_model() -> str:

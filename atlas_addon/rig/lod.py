@@ -19,7 +19,6 @@ import numpy as np
 
 from .. import character
 from ..bridge import mesh_io
-from ..core import driverplan as dp
 from ..core import lod as core_lod
 from ..core import rigplan as rp
 from ..core.errors import AtlasError
@@ -73,9 +72,8 @@ def set_lod(rig, name: str | None) -> str:
         mesh_io.set_vertex_groups(body, list(model.joint_names), lod.skin)
         plan = rp.plan_mesh(model, body.name)
         mesh_io.add_shape_keys(body, plan.shape_keys, lambda spec: _shape_key_coordinates(model, lod, spec))
-        key = new.shape_keys
         # every driver again, now on the new Key (the bones' attribute drivers read it too)
-        drivers_native.apply_plan(dp.plan_drivers(model, plan), rig, key)
+        drivers_native.install(rig, model, new.shape_keys)
     except Exception:
         body.data = old
         bpy.data.meshes.remove(new)

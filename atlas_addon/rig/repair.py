@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from .. import character
 from ..bridge import mesh_io
+from ..core import lod as core_lod
 from ..core import rigplan as rp
 from ..core.errors import AtlasModelError
 from ..core.kinds import KeyKind
@@ -34,11 +35,13 @@ def repair_character(rig) -> list[str]:
     if body is None:
         raise AtlasModelError(f"'{rig.name}' has no body mesh: recreate the character")
     model = character.model_for(rig)
-    if len(body.data.vertices) != model.num_vertices:
+    expected = character.expected_vertices(rig, model)  # the model's, or its level of detail's
+    if len(body.data.vertices) != expected:
         raise AtlasModelError(
-            f"the body of '{rig.name}' has {len(body.data.vertices)} vertices, its model {model.num_vertices}: "
+            f"the body of '{rig.name}' has {len(body.data.vertices)} vertices, its model {expected}: "
             "recreate the character"
         )
+    lod = core_lod.lod_mesh(model, rig.atlas.lod) if rig.atlas.lod else None
     character.bone_order(rig, model)  # raises AtlasModelError for bones that are not the model's joints
     if rig.atlas.body != body:
         rig.atlas.body = body
@@ -61,7 +64,15 @@ def repair_character(rig) -> list[str]:
         mesh_io.add_shape_keys(
             body,
             missing,
-            lambda s: None if s.kind in (KeyKind.BASIS, KeyKind.CORRECTIVE) else rp.shape_key_coordinates(model, s),
+            lambda s: (
+                None
+                if s.kind in (KeyKind.BASIS, KeyKind.CORRECTIVE)
+                else (
+                    lod.map(rp.shape_key_coordinates(model, s))
+                    if lod is not None
+                    else rp.shape_key_coordinates(model, s)
+                )
+            ),
         )
         fixed.append(f"{len(missing)} shape keys")
     if missing or not any(True for _ in drivers_native.iter_character_drivers(rig, body.data.shape_keys)):

@@ -232,6 +232,17 @@ def test_lod_switch_and_parity(model_path, model, rng):
         faces = model.lod(name)[0]
         if faces.shape[0] > 1:  # (the synthetic test model's LOD is a vertex subset without faces)
             assert len(body.data.polygons) == faces.shape[0]
+        assert api.problems(rig) == []  # a LOD body is whole (its vertex count is the LOD's)
+    # repair on a LOD: a deleted shape key comes back mapped onto the LOD
+    key = body.data.shape_keys
+    name0 = key.key_blocks[1].name
+    body.shape_key_remove(key.key_blocks[name0])
+    fixed = api.repair_character(rig)
+    assert any("shape keys" in f for f in fixed) and name0 in body.data.shape_keys.key_blocks
+    _update()
+    got, want = _lod_parity(rig, model, model.lod_names[-1])
+    exact = np.all(core_lod.lod_mesh(model, model.lod_names[-1]).weights.max(axis=1) > 1 - 1e-6)
+    assert np.abs(got - want).max() < (2e-5 if exact else 6e-3)
     api.set_lod(rig, "full")
     assert api.lod(rig) == "" and len(body.data.vertices) == model.num_vertices
     _update()

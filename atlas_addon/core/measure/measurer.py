@@ -205,12 +205,12 @@ class Measurer:
         X0 = m.forward(Params(), correctives=False).vertices.astype(np.float64)
         self._X0 = X0
         polys = m.polygons
+        self._sides: tuple[np.ndarray, np.ndarray] | None = None
         if polys is not None:  # the authored polygons (quads): mirror-symmetric sections
             edges, sides, pid = polygon_edges(*polys)
             self._sides = (sides, pid)
         else:
             edges = mesh_edges(m.faces)
-            self._sides = None
         # ---- skeleton landmarks (arm span, shoulder width, hips)
         self._chains = {c.side: c for c in arm_chains(m)}
         self._arm_paths = {side: self._arm_path(c) for side, c in self._chains.items()}

@@ -288,8 +288,7 @@ def _lod_of(rig, model):
 
 
 def _expected_vertices(rig, model) -> int:
-    lod = _lod_of(rig, model)
-    return model.num_vertices if lod is None else lod.num_vertices
+    return character.expected_vertices(rig, model)
 
 
 def _mapped(e: _Entry, delta: np.ndarray | None) -> np.ndarray | None:
