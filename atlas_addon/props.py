@@ -286,7 +286,9 @@ def clear_preset_cache() -> None:
     _LOD_ITEMS.clear()
 
 
-_LOD_ITEMS: dict[str, list] = {}
+_LOD_ITEMS = caches.cache(
+    "lod_enum_items", caches.Lifetime.BLEND, "Create panel level-of-detail items by model path ('//' is per file)"
+)
 
 
 def _lod_items(self, context):

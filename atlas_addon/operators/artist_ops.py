@@ -4,6 +4,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from .. import api, character
+from ..core import caches
 from ..core import hands as core_hands
 from ..core.errors import AtlasError
 from .base import AtlasOperatorMixin
@@ -164,19 +165,24 @@ class ATLAS_OT_hand_sync_sliders(AtlasOperatorMixin, bpy.types.Operator):
 
 def _lod_items(self, context):
     rig = character.active_rig(context)
-    names = []
-    if rig is not None:
-        try:
-            names = list(character.model_for(rig).lod_names)
-        except Exception:  # noqa: BLE001 - enum callbacks must never raise
-            names = []
-    items = [("FULL", "Full", "The model's full mesh")]
-    items += [(n, n.replace("_", " ").title(), f"Level of detail '{n}'") for n in names]
-    _LOD_ITEMS[:] = items  # Blender needs a reference to dynamic enum items
+    key = rig.atlas.model_path if rig is not None else None
+    items = _LOD_MENU.get(key)
+    if items is None:
+        names = []
+        if rig is not None:
+            try:
+                names = list(character.model_for(rig).lod_names)
+            except Exception:  # noqa: BLE001 - enum callbacks must never raise
+                names = []
+        items = [("FULL", "Full", "The model's full mesh")]
+        items += [(n, n.replace("_", " ").title(), f"Level of detail '{n}'") for n in names]
+        _LOD_MENU[key] = items  # Blender needs a reference to dynamic enum items
     return items
 
 
-_LOD_ITEMS: list = []
+_LOD_MENU = caches.cache(
+    "lod_menu_items", caches.Lifetime.BLEND, "Detail menu items by the active character's model path"
+)
 
 
 class ATLAS_OT_set_lod(AtlasOperatorMixin, bpy.types.Operator):
