@@ -82,3 +82,49 @@ class MetadataError(ModelFormatError):
 
 class ParamsError(AtlasError):
     """A :class:`~atlas_addon.core.params.Params` value does not fit the model."""
+
+
+# ---------------------------------------------------------------------- animation in (docs/animation.md)
+class MotionError(AtlasError):
+    """Motion data (a BVH file, a parameter sequence) could not be read or applied."""
+
+
+class BvhFormatError(MotionError):
+    """A BVH file is empty, corrupt or truncated. ``line`` is the 1-based line of the problem (0 = whole file)."""
+
+    def __init__(self, path: str, problem: str, line: int = 0):
+        self.path = path
+        self.problem = problem
+        self.line = line
+        where = f" (line {line})" if line else ""
+        super().__init__(f"{path}{where}: {problem}")
+
+
+class BvhMappingError(MotionError):
+    """The joints of a BVH file do not map onto the character. ``unknown`` lists the BVH joint names
+    that no map entry matched."""
+
+    def __init__(self, message: str, unknown: list[str] | None = None):
+        self.unknown = list(unknown or [])
+        super().__init__(message)
+
+
+class JointMapError(MotionError):
+    """A joint-name map (built-in name or user JSON file) is invalid."""
+
+
+class SequenceFormatError(MotionError):
+    """A parameter-sequence file violates the format (docs/animation.md). ``key`` names the field."""
+
+    def __init__(self, key: str, problem: str):
+        self.key = key
+        self.problem = problem
+        super().__init__(f"{key}: {problem}")
+
+
+class SequenceModelMismatchError(SequenceFormatError):
+    """A parameter sequence was written for another model (fingerprint or sizes differ)."""
+
+
+class OutputError(AtlasError):
+    """An output file or folder cannot be written."""
