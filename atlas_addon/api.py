@@ -22,11 +22,14 @@ import bpy
 import numpy as np
 
 from . import character
+from .anim import bvh as anim_bvh
+from .anim import sequence as anim_sequence
 from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
+from .core.sequence import ParamsSequence
 from .drivers.correctives import bake, evaluator
 from .rig import builder
 
@@ -43,6 +46,8 @@ __all__ = [
     "evaluated_vertices",
     "find_characters",
     "get_params",
+    "import_bvh",
+    "load_params_sequence",
     "measurements",
     "model_of",
     "pose_preset",
@@ -52,6 +57,7 @@ __all__ = [
     "repair_correctives",
     "reset_params",
     "sample",
+    "save_params_sequence",
     "set_correctives_enabled",
     "set_params",
 ]
@@ -293,3 +299,73 @@ def repair_correctives(armature) -> bool:
 
 def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
+
+
+# ------------------------------------------------------------------ animation in (docs/animation.md)
+def import_bvh(
+    armature,
+    path,
+    mapping=None,
+    frame_start: int = 1,
+    scale_root: bool = True,
+    *,
+    frames: tuple[int, int] | None = None,
+    rate: str = "RESAMPLE",
+    axes: str = "AUTO",
+    unit: float | None = None,
+    extend_scene: bool = True,
+    bake: bool = True,
+    verbose: bool = False,
+) -> anim_bvh.BvhImportResult:
+    """Retarget a BVH file onto a character as a new action, then bake its pose correctives.
+
+    mapping : None (the best built-in map), "atlas", "cmu", "mixamo", a JSON map file, a dict or a JointMap
+    frame_start : scene frame of the first imported frame
+    scale_root : scale root motion by the leg-length ratio (else only convert units)
+    frames : (first, last) BVH frames (1-based, inclusive); rate : "RESAMPLE" | "FRAMES" | "SET_SCENE"
+    axes : "AUTO" | "Y" (Y up, facing +Z) | "Z" (Z up, facing −Y); unit : metres per BVH unit
+    bake : bake the live pose correctives over the imported range (models with correctives)
+
+    Returns the import report (mapped / unmapped joints, frame range, root scaling, warnings). On any
+    error the character is left as it was.
+    """
+    rig = _rig(armature)
+    opts = anim_bvh.BvhImportOptions(
+        mapping=mapping,
+        frame_start=int(frame_start),
+        scale_root=bool(scale_root),
+        source_frames=frames,
+        rate=rate,
+        axes=axes,
+        unit=unit,
+        extend_scene=extend_scene,
+    )
+    result = anim_bvh.import_bvh(rig, path, opts, verbose=verbose)
+    if bake and rig.atlas.has_correctives:
+        try:
+            result.baked_keys = bake_correctives(rig, result.frame_start, result.frame_end, verbose=verbose).keys
+        except Exception:
+            result.undo()
+            raise
+    return result
+
+
+def load_params_sequence(
+    armature,
+    path,
+    identity: bool = True,
+    allow_other_model: bool = False,
+    frame_start: int | None = None,
+    set_scene_rate: bool = False,
+) -> anim_sequence.SequenceLoadResult:
+    """Key an ATLAS parameter sequence (.npz / .json, docs/animation.md) onto a character as a new
+    action. ``identity=False`` keeps the character's own shape/skeleton/attributes."""
+    return anim_sequence.load_params_sequence(
+        _rig(armature), path, identity, allow_other_model, frame_start, set_scene_rate
+    )
+
+
+def save_params_sequence(armature, path, frame_start: int, frame_end: int, identity: bool = True) -> ParamsSequence:
+    """Write the character's parameters at every frame of ``frame_start..frame_end`` to a sequence
+    file (.npz or .json by suffix); returns the sequence written."""
+    return anim_sequence.save_params_sequence(_rig(armature), path, int(frame_start), int(frame_end), identity)

@@ -11,8 +11,10 @@ import numpy as np
 
 __all__ = [
     "bone_order",
+    "read_armature_pose",
     "read_pose_matrices",
     "read_pose_rotations",
+    "read_rest_matrices",
     "read_values",
     "set_rotation_mode",
     "write_pose_rotations",
@@ -74,3 +76,22 @@ def read_values(collection, prop: str = "value") -> np.ndarray:
     if len(collection):
         collection.foreach_get(prop, out)
     return out.astype(np.float64)
+
+
+def read_armature_pose(armature_eval: bpy.types.Object) -> np.ndarray:
+    """(n, 4, 4) armature-space pose matrices of an evaluated armature, in ``pose.bones`` order."""
+    n = len(armature_eval.pose.bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    armature_eval.pose.bones.foreach_get("matrix", buf)
+    return buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+
+
+def read_rest_matrices(armature: bpy.types.Object) -> np.ndarray:
+    """(n, 4, 4) armature-space rest matrices (``Bone.matrix_local``), in ``pose.bones`` order."""
+    bones = armature.data.bones
+    n = len(bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    bones.foreach_get("matrix_local", buf)
+    mats = buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    order = {b.name: i for i, b in enumerate(bones)}
+    return mats[[order[pb.name] for pb in armature.pose.bones]]

@@ -166,9 +166,7 @@ def _sided(left: dict[str, tuple[str, ...]]) -> dict[str, tuple[str, ...]]:
                 right.append("Right" + s[4:])
             elif s.startswith("L") and s[1:2].isupper():  # LThumb, LHipJoint
                 right.append("R" + s[1:])
-            elif s.startswith("l") and s[1:2].isupper():  # Daz lShldr
-                right.append("r" + s[1:])
-            elif s.startswith("l"):  # ASF lfemur
+            elif s.startswith("l"):  # Daz lShldr, ASF lfemur
                 right.append("r" + s[1:])
             else:
                 right.append(s)
@@ -715,8 +713,14 @@ def retarget(plan: RetargetPlan, rotations: np.ndarray, positions: np.ndarray) -
 
 
 # --------------------------------------------------------------------------------------------- time
-def sample_times(num_frames: int, source_fps: float, target_fps: float, first: int = 0, last: int | None = None,
-                 resample_rate: bool = True) -> np.ndarray:  # fmt: skip
+def sample_times(
+    num_frames: int,
+    source_fps: float,
+    target_fps: float,
+    first: int = 0,
+    last: int | None = None,
+    resample_rate: bool = True,
+) -> np.ndarray:
     """Fractional source frame indices (0-based) sampled at each target frame.
 
     ``resample_rate=False`` (or rates within 0.1 %) takes one source frame per target frame.
@@ -727,7 +731,7 @@ def sample_times(num_frames: int, source_fps: float, target_fps: float, first: i
     ratio = source_fps / target_fps
     if not resample_rate or abs(ratio - 1.0) < SAME_RATE:
         return np.arange(first, last + 1, dtype=np.float64)
-    n = int(math.floor((last - first) / ratio + 1e-9)) + 1
+    n = math.floor((last - first) / ratio + 1e-9) + 1
     return first + ratio * np.arange(n, dtype=np.float64)
 
 

@@ -181,9 +181,14 @@ class ParamsSequence:
 
     @classmethod
     def from_frames(
-        cls, frames: list[Params], model, fps: float, frame_start: int = 1, include: tuple[str, ...] = FIELDS,
+        cls,
+        frames: list[Params],
+        model,
+        fps: float,
+        frame_start: int = 1,
+        include: tuple[str, ...] = FIELDS,
         extra: dict | None = None,
-    ) -> ParamsSequence:  # fmt: skip
+    ) -> ParamsSequence:
         """A sequence of full-size per-frame parameters; fields equal on every frame are stored once."""
         if not frames:
             raise SequenceFormatError("num_frames", "no frames")
