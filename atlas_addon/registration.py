@@ -60,6 +60,8 @@ def register() -> None:
     for handler_list, fn in HANDLERS:
         if fn not in handler_list:
             handler_list.append(fn)
+    for menu, fn in ui.MENUS:
+        getattr(bpy.types, menu).append(fn)
     _registered = True
 
 
@@ -67,6 +69,8 @@ def unregister() -> None:
     global _registered
     if not _registered:
         return
+    for menu, fn in reversed(ui.MENUS):
+        getattr(bpy.types, menu).remove(fn)
     for handler_list, fn in reversed(HANDLERS):
         while fn in handler_list:
             handler_list.remove(fn)

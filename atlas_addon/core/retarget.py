@@ -71,6 +71,7 @@ __all__ = [
 
 JOINT_MAP_FORMAT = "atlas-joint-map"
 MAX_MAP_BYTES = 1024 * 1024
+END_SITE_TOLERANCE = 35.0  # degrees between an End Site and the direction inherited from the parent
 SAME_RATE = 1e-3  # relative difference of frame rates treated as equal (6-decimal Frame Time rounding)
 
 
@@ -591,6 +592,10 @@ def plan_retarget(
                         best, best_cos = c, cos
                 continue
             stack.extend(children[c])
+        q = p  # nearest mapped ancestor: its alignment is inherited when j has no direction of its own
+        while q >= 0 and src_of[q] < 0:
+            q = int(parents[q])
+        inherited = align[q] if q >= 0 else np.eye(3)
         dt = ds = None
         if best >= 0:
             dt = template[best] - template[j]
@@ -599,17 +604,22 @@ def plan_retarget(
         elif site_of[j] and source.end_sites[s] is not None:
             offs = np.asarray(model.end_site_offsets)[site_of[j]]
             k = int(np.argmax(offs[:, 1] / np.maximum(np.linalg.norm(offs, axis=1), 1e-12)))
-            site = site_of[j][k]
-            dt = rest_rot[j] @ offs[k]
-            ds = source.end_sites[s] @ M.T - src_rest[s]
-            aim[j] = f"end site {model.end_site_names[site]}"
+            site_dt = rest_rot[j] @ offs[k]
+            site_ds = source.end_sites[s] @ M.T - src_rest[s]
+            # An End Site is anatomy in mocap files (head top, toe tip) but only a bone tail in files
+            # exported from rigs whose bones point anywhere (+Z, any roll): use it only where it agrees
+            # with the inherited alignment (within END_SITE_TOLERANCE), else inherit.
+            pred = inherited @ site_dt
+            n = np.linalg.norm(pred) * np.linalg.norm(site_ds)
+            if n > 1e-12 and float(pred @ site_ds) / n > math.cos(math.radians(END_SITE_TOLERANCE)):
+                dt, ds = site_dt, site_ds
+                aim[j] = f"end site {model.end_site_names[site_of[j][k]]}"
+            else:
+                notes.append(f"the End Site of {source.names[s]!r} does not follow the limb: ignored")
         if dt is not None and np.linalg.norm(dt) > 1e-9 and np.linalg.norm(ds) > 1e-9:
             align[j] = _swing(dt, ds)
         else:
-            q = p
-            while q >= 0 and src_of[q] < 0:
-                q = int(parents[q])
-            align[j] = align[q] if q >= 0 else np.eye(3)
+            align[j] = inherited
             aim[j] = f"as {tnames[q]}" if q >= 0 else "none"
     # motion root: the mapped joint all other mapped joints descend from
     mapped = [t for t, _ in res.pairs]

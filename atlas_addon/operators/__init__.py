@@ -1,7 +1,7 @@
 """Operators (``atlas.*``)."""
 
-from . import character_ops, corrective_ops
+from . import anim_ops, character_ops, corrective_ops
 
-OPERATOR_CLASSES = (*character_ops.OPERATOR_CLASSES, *corrective_ops.OPERATOR_CLASSES)
+OPERATOR_CLASSES = (*character_ops.OPERATOR_CLASSES, *corrective_ops.OPERATOR_CLASSES, *anim_ops.OPERATOR_CLASSES)
 
 __all__ = ["OPERATOR_CLASSES"]

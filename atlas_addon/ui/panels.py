@@ -279,6 +279,26 @@ class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
             sub.label(text="No pose correctives in this model")
 
 
+class ATLAS_PT_animation(_CharacterPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_animation"
+    bl_label = "Animation"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        rig = character.active_rig(context)
+        col = layout.column(align=True)
+        col.operator("atlas.import_bvh", text="Import BVH...", icon="IMPORT")
+        row = col.row(align=True)
+        row.operator("atlas.load_params_sequence", text="Load Sequence...", icon="FILE")
+        row.operator("atlas.save_params_sequence", text="Save Sequence...", icon="EXPORT")
+        ad = rig.animation_data
+        act = ad.action if ad is not None else None
+        if act is not None:
+            lo, hi = act.frame_range
+            layout.label(text=f"Action: {act.name} ({int(lo)}..{int(hi)})", icon="ACTION")
+
+
 PANEL_CLASSES = (
     ATLAS_PT_main,
     ATLAS_PT_create,
@@ -287,4 +307,5 @@ PANEL_CLASSES = (
     ATLAS_PT_face,
     ATLAS_PT_measurements,
     ATLAS_PT_pose,
+    ATLAS_PT_animation,
 )
