@@ -250,9 +250,9 @@ class BvhImporter:
         t0 = time.perf_counter()
         model = character.model_for(rig)
         params = character.get_params(rig, model)
+        jmap = rt.get_map(opts.mapping)  # a bad map fails before a large file is read
         bvh = core_bvh.read_bvh(self.path)
         res.warnings += bvh.warnings
-        jmap = rt.get_map(opts.mapping)
         resolution = rt.resolve_auto(bvh.names, list(model.joint_names), jmap)
         if resolution.missing_targets:
             res.warnings.append(

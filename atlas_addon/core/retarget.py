@@ -71,6 +71,7 @@ __all__ = [
 
 JOINT_MAP_FORMAT = "atlas-joint-map"
 MAX_MAP_BYTES = 1024 * 1024
+TEMPLATE_MATCH = 0.25  # degrees: a source rest this close to the model's template is an ATLAS rest
 END_SITE_TOLERANCE = 35.0  # degrees between an End Site and the direction inherited from the parent
 SAME_RATE = 1e-3  # relative difference of frame rates treated as equal (6-decimal Frame Time rounding)
 
@@ -435,6 +436,14 @@ def detect_axes(
     return cands[int(np.argmax(scores))]
 
 
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle between two vectors in degrees (0 for a zero vector)."""
+    n = float(np.linalg.norm(a) * np.linalg.norm(b))
+    if n < 1e-12:
+        return 0.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b) / n))))
+
+
 def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Smallest rotation taking direction a onto direction b."""
     a = a / np.linalg.norm(a)
@@ -504,6 +513,7 @@ class RetargetPlan:
     position_scale: float  # metres per source unit applied to root positions
     unit: float  # metres per source unit
     leg_ratio: float | None  # target leg / source leg (m per source unit) or None
+    rest_reference: str  # "template" (the source rests like the model's template) or "identity"
     source_leg: float | None
     target_leg: float | None
     notes: list[str] = field(default_factory=list)
@@ -515,6 +525,7 @@ class RetargetPlan:
             "unmapped_atlas_joints": self.resolution.unmapped_target,
             "unused_source_joints": self.resolution.unmapped_source,
             "axes": self.axes.astype(int).tolist(),
+            "rest_reference": self.rest_reference,
             "motion_root": self.resolution.target_names[self.root] if self.root >= 0 else None,
             "unit_m": self.unit,
             "leg_ratio": self.leg_ratio,
@@ -568,19 +579,20 @@ def plan_retarget(
     for s, p in enumerate(np.asarray(model.end_site_parents, dtype=np.int64)):
         site_of[int(p)].append(s)
     rest_rot = np.asarray(model.rest.rotations)
-    align = np.broadcast_to(np.eye(3), (J, 3, 3)).copy()
-    aim = [""] * J
+    p_full = (params or Params()).resolved(model)
+    ident_m = model.rest_joint_matrices_for(p_full)
+    ident = ident_m[:, :3, 3]
     notes: list[str] = []
+    # 1. the direction of every mapped joint: its first mapped joint below, most along its bone (+Y)
+    aim_child = np.full(J, -1, dtype=np.int64)
     for j in range(J):
-        p = int(parents[j])
         if src_of[j] < 0:
-            align[j] = align[p] if p >= 0 else np.eye(3)
             continue
         s = int(src_of[j])
         yaxis = rest_rot[j][:, 1]
-        best, best_cos = -1, -2.0
+        best_cos = -2.0
         stack = list(children[j])
-        while stack:  # first mapped joint on every path below j
+        while stack:
             c = stack.pop()
             if src_of[c] >= 0:
                 sc = int(src_of[c])
@@ -589,22 +601,44 @@ def plan_retarget(
                 if n > 1e-9 and sc != s and source.is_descendant(sc, s):
                     cos = float(d @ yaxis) / n
                     if cos > best_cos:
-                        best, best_cos = c, cos
+                        aim_child[j], best_cos = c, cos
                 continue
             stack.extend(children[c])
+    # 2. compare like with like: a source whose rest is the model's template (a BVH exported from any
+    # ATLAS character) is aligned with the template, so joint rotations are copied exactly whatever
+    # the two identities; any other source with the character's own rest skeleton, so its limbs point
+    # exactly where the source's do (identities change some bone directions by ~1°).
+    devs = [
+        _angle(template[k] - template[j], src_rest[int(src_of[k])] - src_rest[int(src_of[j])])
+        for j, k in enumerate(aim_child)
+        if k >= 0
+    ]
+    use_template = bool(devs) and max(devs) < TEMPLATE_MATCH
+    ref_pos = template if use_template else ident
+    ref_frame = rest_rot if use_template else ident_m[:, :3, :3]  # (identity: includes the joint scale)
+    # 3. rest alignment per joint (parents first)
+    align = np.broadcast_to(np.eye(3), (J, 3, 3)).copy()
+    aim = [""] * J
+    for j in range(J):
+        p = int(parents[j])
+        if src_of[j] < 0:
+            align[j] = align[p] if p >= 0 else np.eye(3)
+            continue
+        s = int(src_of[j])
         q = p  # nearest mapped ancestor: its alignment is inherited when j has no direction of its own
         while q >= 0 and src_of[q] < 0:
             q = int(parents[q])
         inherited = align[q] if q >= 0 else np.eye(3)
         dt = ds = None
+        best = int(aim_child[j])
         if best >= 0:
-            dt = template[best] - template[j]
+            dt = ref_pos[best] - ref_pos[j]
             ds = src_rest[int(src_of[best])] - src_rest[s]
             aim[j] = tnames[best]
         elif site_of[j] and source.end_sites[s] is not None:
             offs = np.asarray(model.end_site_offsets)[site_of[j]]
             k = int(np.argmax(offs[:, 1] / np.maximum(np.linalg.norm(offs, axis=1), 1e-12)))
-            site_dt = rest_rot[j] @ offs[k]
+            site_dt = ref_frame[j] @ offs[k]
             site_ds = source.end_sites[s] @ M.T - src_rest[s]
             # An End Site is anatomy in mocap files (head top, toe tip) but only a bone tail in files
             # exported from rigs whose bones point anywhere (+Z, any roll): use it only where it agrees
@@ -639,8 +673,6 @@ def plan_retarget(
         notes.append("the mapped joints have no common mapped root: no root motion")
         root = -1
     root_source = int(src_of[root]) if root >= 0 else -1
-    p = (params or Params()).resolved(model)
-    ident = model.rest_joint_matrices_for(p)[:, :3, 3]
     root_rest = ident[root].copy() if root >= 0 else np.zeros(3)
     # leg lengths: the target's with its identity, the source's from the same joints
     source_pos = src_rest if first_frame_positions is None else np.asarray(first_frame_positions) @ M.T
@@ -677,6 +709,7 @@ def plan_retarget(
         position_scale=float(scale),
         unit=float(unit),
         leg_ratio=leg_ratio,
+        rest_reference="template" if use_template else "identity",
         source_leg=source_leg,
         target_leg=target_leg,
         notes=notes,

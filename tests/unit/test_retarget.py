@@ -5,35 +5,14 @@ import json
 
 import numpy as np
 import pytest
-from bvh_helpers import write_bvh
 
 from atlas_addon.core import Params
 from atlas_addon.core import bvh as B
 from atlas_addon.core import retarget as R
-from atlas_addon.core import rigplan as rp
 from atlas_addon.core.errors import BvhMappingError, JointMapError
-from atlas_addon.core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, matrix_to_euler_xyz
+from atlas_addon.core.motion_testing import tposed_source
+from atlas_addon.core.rotation import euler_xyz_to_matrix, matrix_to_euler_xyz
 from atlas_addon.core.testing import make_test_model
-
-CMU = {
-    "pelvis": "Hips",
-    "spine": "LowerBack",
-    "chest": "Spine1",
-    "neck": "Neck",
-    "head": "Head",
-    "shoulder_l": "LeftArm",
-    "elbow_l": "LeftForeArm",
-    "wrist_l": "LeftHand",
-    "shoulder_r": "RightArm",
-    "elbow_r": "RightForeArm",
-    "wrist_r": "RightHand",
-    "hip_l": "LeftUpLeg",
-    "knee_l": "LeftLeg",
-    "ankle_l": "LeftFoot",
-    "hip_r": "RightUpLeg",
-    "knee_r": "RightLeg",
-    "ankle_r": "RightFoot",
-}
 
 
 @pytest.fixture(scope="module")
@@ -46,49 +25,9 @@ def _angle(a, b):
     return np.degrees(np.arccos(np.clip(c, -1, 1)))
 
 
-def make_source(model, path, names=CMU, frames=6, scale=100.0, axes=R.Y_UP, seed=0, root_shift=None, twist=0.0):
-    """A T-posed source skeleton (the model's T-pose joint positions, other names, file axes ``axes``,
-    ``scale`` units per metre) whose limbs follow a random ATLAS motion: returns the reference
-    world positions of the mapped joints (armature space, m) and the source written."""
-    rng = np.random.default_rng(seed)
-    poses = rng.normal(0, 0.35, (frames, model.num_joints, 3))
-    poses[:, 0] = 0.0
-    ref = np.stack([model.skeleton(Params(pose=poses[f])).translations for f in range(frames)])
-    if root_shift is not None:
-        ref = ref + root_shift[:, None, :]
-    tj = [model.joint_index(n) for n in names]
-    tpose = model.skeleton(Params(pose=rp.pose_preset(model, None, "T_POSE"))).translations[tj]
-    par = np.array([-1 if model.joint_parents[j] not in tj else tj.index(model.joint_parents[j]) for j in tj])
-    to_file = axes.T
-    fpos = tpose @ to_file.T * scale
-    offs = np.array([fpos[i] - (fpos[par[i]] if par[i] >= 0 else 0) for i in range(len(tj))])
-    kids = {i: [c for c in range(len(tj)) if par[c] == i] for i in range(len(tj))}
-    D = np.zeros((frames, len(tj), 3, 3))
-    for f in range(frames):
-        for i, j in enumerate(tj):
-            if kids[i]:
-                c = kids[i][0]
-                d0, d1 = tpose[c] - tpose[i], ref[f, tj[c]] - ref[f, j]
-                D[f, i] = axis_angle_to_matrix(d1, twist * (f + 1)) @ R._swing(d0, d1)  # any twist about the limb
-            else:
-                D[f, i] = D[f, par[i]]
-    Df = np.einsum("ij,fnjk,kl->fnil", to_file, D, to_file.T)
-    local = np.array(Df)
-    for i in range(len(tj)):
-        if par[i] >= 0:
-            local[:, i] = np.swapaxes(Df[:, par[i]], -1, -2) @ Df[:, i]
-    root = ref[:, tj[0]] @ to_file.T * scale
-    ends = [None] * len(tj)
-    for i, j in enumerate(tj):  # anatomical End Sites where the model has them (head top)
-        if not kids[i]:
-            sites = [s for s, p in enumerate(model.end_site_parents) if p == j]
-            if sites:
-                e = model.rest.rotations[j] @ model.end_site_offsets[sites[0]]
-                ends[i] = e @ to_file.T * scale
-            else:
-                ends[i] = np.zeros(3) + [0, 0, 0.02 * scale]
-    write_bvh(path, list(names.values()), par, offs, local, root, end_sites=ends)
-    return ref, tj, kids
+def make_source(model, path, **kw):
+    src = tposed_source(model, path, **kw)
+    return src.reference, src.joints, src.children
 
 
 def _retarget(model, path, params=None, **kw):
