@@ -141,15 +141,21 @@ def tposed_source(
     frame_time: float = 1 / 30,
     params: Params | None = None,
     positions_on_all: bool = False,
+    poses: np.ndarray | None = None,
 ) -> SyntheticSource:
     """A T-posed source skeleton (the model's T-pose joint positions for ``params``, renamed by
     ``names``, in file axes ``axes`` (file -> ATLAS, default Y up), ``scale`` units per metre) whose
-    limbs follow a random ATLAS motion, with a growing twist about every limb; written to ``path``
+    limbs follow an ATLAS motion (``poses`` (F, J, 3), default random), with a growing twist about
+    every limb; written to ``path``
     as BVH when given (``positions_on_all``: position channels on every joint, as Mixamo writes)."""
     M = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]) if axes is None else np.asarray(axes)
-    rng = np.random.default_rng(seed)
-    poses = rng.normal(0, pose_scale, (frames, model.num_joints, 3))
-    poses[:, 0] = 0.0
+    if poses is None:
+        rng = np.random.default_rng(seed)
+        poses = rng.normal(0, pose_scale, (frames, model.num_joints, 3))
+        poses[:, 0] = 0.0
+    else:
+        poses = np.asarray(poses, dtype=np.float64)
+        frames = poses.shape[0]
     base = (params or Params()).resolved(model)
 
     def posed(pose):
