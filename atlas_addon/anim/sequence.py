@@ -171,14 +171,22 @@ def sample_params(rig, frame_start: int, frame_end: int, context=None, progress=
     scene = (context or bpy.context).scene
     model = character.model_for(rig)
     keep = (scene.frame_current, scene.frame_subframe)
+    # Parameters are channels of the armature object; the body (skinning, shape keys, baked
+    # correctives) need not be evaluated to read them: hidden while sampling, ~10x faster per frame.
+    body = character.body_of(rig)
+    hide = body is not None and not body.hide_viewport
     out = []
     try:
+        if hide:
+            body.hide_viewport = True
         for i, f in enumerate(range(int(frame_start), int(frame_end) + 1)):
             scene.frame_set(f)
             out.append(character.get_params(rig, model))
             if progress is not None:
                 progress(i)
     finally:
+        if hide:
+            body.hide_viewport = False
         scene.frame_set(keep[0], subframe=keep[1])
     return out
 

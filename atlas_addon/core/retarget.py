@@ -15,7 +15,10 @@ on matrices and name maps as data:
 3. **Rest alignment**: a source's rest pose is often a T-pose while ATLAS rests in an A-pose, and
    source bones may point anywhere (+Z, any roll). Rest frames are never compared: for each mapped
    joint the smallest rotation ``A_j`` taking the ATLAS rest direction of its bone (towards its mapped
-   child, or its end site) onto the source's rest direction of the same bone is computed once.
+   child, or its end site) onto the source's rest direction of the same bone is computed once. The
+   ATLAS directions are the template's when the source rests exactly like it (a BVH exported from
+   any ATLAS character: ``A = I``, rotations are copied exactly across identities), else those of
+   the character's own shaped skeleton (limbs then point exactly where the source's do).
 4. **Transfer of world-space rotation deltas**: with ``D_s(f) = W_s(f) · W_s(rest)⁻¹`` the world
    rotation of the source joint relative to its rest, the ATLAS joint's world rotation is
    ``W_j(f) = D_s(f) · A_j · R_j(rest)`` and its pose is ``PreRot_jᵀ · W_parent(f)ᵀ · W_j(f)`` as

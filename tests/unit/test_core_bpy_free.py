@@ -8,7 +8,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 CORE = ROOT / "atlas_addon" / "core"
 BLENDER_MODULES = {"bpy", "mathutils", "bmesh", "gpu", "bpy_extras", "addon_utils", "bl_math", "blf", "aud", "idprop"}
-BPY_LAYERS = {"bridge", "rig", "drivers", "fit", "operators", "ui", "props", "registration", "api", "preferences"}
+BPY_LAYERS = {
+    "bridge",
+    "rig",
+    "drivers",
+    "fit",
+    "anim",
+    "export",
+    "operators",
+    "ui",
+    "props",
+    "registration",
+    "api",
+    "preferences",
+    "character",
+}
 
 
 def _imports(tree: ast.AST) -> list[tuple[int, str, int]]:
