@@ -27,7 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import SequenceFormatError, SequenceModelMismatchError
+from . import archive
+from . import model_format as fmt
+from .errors import ModelFormatError, SequenceFormatError, SequenceModelMismatchError
 from .params import Params
 from .rigplan import rig_fingerprint
 
@@ -323,42 +325,42 @@ class ParamsSequence:
 
     @classmethod
     def _load_npz(cls, path: Path) -> ParamsSequence:
-        if not zipfile.is_zipfile(path):
-            raise SequenceFormatError("<file>", f"{path.name} is neither an .npz (zip) nor a .json sequence")
+        """Through the model format's strict archive reader (``core/archive.py``): the container,
+        member names, declared sizes and ``.npy`` headers are checked before anything is inflated."""
         arrays: dict[str, np.ndarray] = {}
         try:
-            with zipfile.ZipFile(path) as zf:
-                infos = [i for i in zf.infolist() if not i.is_dir()]
-                total = sum(i.file_size for i in infos)
-                if total > 4 * MAX_FILE_BYTES:  # uncompressed sizes, checked before decompressing
-                    raise SequenceFormatError("<file>", f"decompresses to {total >> 20} MiB, refused")
-                for info in infos:
-                    if not info.filename.endswith(".npy"):
-                        raise SequenceFormatError(info.filename, "archive member is not an .npy array")
-                    key = info.filename[:-4]
-                    if key != "metadata" and key not in FIELDS:
+            with open(path, "rb") as fh:
+                members = archive.read_directory(fh, os.fstat(fh.fileno()).st_size)
+                total = sum(m.size for m in members)
+                if total > 4 * MAX_FILE_BYTES:
+                    raise SequenceFormatError("<file>", f"declares {total >> 20} MiB inflated, refused")
+                for m in members:
+                    key = m.key
+                    if not m.name.endswith(".npy") or "/" in m.name or (key != "metadata" and key not in FIELDS):
                         raise SequenceFormatError(key, f"unknown field (fields: {', '.join(FIELDS)})")
-                    with zf.open(info) as fh:
-                        buf = fh.read()
-                    try:
-                        arr = np.load(io.BytesIO(buf), allow_pickle=False)
-                    except ValueError as exc:
-                        raise SequenceFormatError(key, f"unreadable or pickled member refused ({exc})") from None
-                    if arr.dtype.hasobject:
-                        raise SequenceFormatError(key, "object arrays are refused")
-                    arrays[key] = arr
-        except zipfile.BadZipFile as exc:
-            raise SequenceFormatError("<file>", f"corrupt archive ({exc})") from None
-        except (OSError, EOFError) as exc:
-            raise SequenceFormatError("<file>", f"unreadable archive ({exc})") from None
+                    if key in arrays:
+                        raise SequenceFormatError(key, "appears twice in the archive")
+                    header = fmt.read_npy_header(archive.MemberStream(fh, m))
+                    if key == "metadata" and (header.dtype.kind != "U" or header.shape != ()):
+                        raise SequenceFormatError("metadata", "must be a 0-d string holding JSON")
+                    if key != "metadata" and header.dtype.kind not in "fiu":
+                        raise SequenceFormatError(key, f"dtype {header.dtype} is not numeric")
+                    stream = archive.MemberStream(fh, m)
+                    stream.read(header.offset)
+                    buf = bytearray(m.size - header.offset)
+                    stream.read_into(memoryview(buf))
+                    stream.finish()
+                    arr = np.frombuffer(buf, dtype=header.dtype, count=math.prod(header.shape))
+                    arrays[key] = arr.reshape(header.shape, order="F" if header.fortran_order else "C")
+        except ModelFormatError as exc:  # the archive / .npy layer names the member
+            raise SequenceFormatError(exc.key, exc.problem) from None
+        except OSError as exc:
+            raise SequenceFormatError("<file>", f"cannot read {path.name} ({exc.strerror or exc})") from None
         meta = arrays.pop("metadata", None)
-        if meta is None or meta.dtype.kind != "U" or meta.ndim != 0:
+        if meta is None:
             raise SequenceFormatError("metadata", "missing, or not a 0-d string holding JSON")
         try:
             head = json.loads(str(meta[()]))
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise SequenceFormatError("metadata", f"not valid JSON ({exc})") from None
-        for k, a in arrays.items():
-            if a.dtype.kind not in "fiu":
-                raise SequenceFormatError(k, f"dtype {a.dtype} is not numeric")
         return cls._from_header(head, arrays)
