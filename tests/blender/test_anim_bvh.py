@@ -354,8 +354,9 @@ def test_operator_and_cancel_restore_the_character(test_model_path, tmodel, tmp_
     assert bpy.ops.atlas.import_bvh(filepath=str(tmp_path / "op.bvh"), bake=False) == {"FINISHED"}
     assert rig.animation_data.action != old_action and rig.animation_data.action.name.endswith("|op")
     assert "atlas_placement" in rig.animation_data.action
-    # importing again reuses the stored placement (no stacking of root motion)
+    # importing again reuses the stored placement (no stacking of root motion); the modal runner's
+    # execute() (scripts) does the same work
     loc1 = np.array(rig.location)
-    assert bpy.ops.atlas.import_bvh(filepath=str(tmp_path / "op.bvh"), bake=False, frame_start=1) == {"FINISHED"}
+    assert bpy.ops.atlas.import_bvh_modal(filepath=str(tmp_path / "op.bvh"), bake=False) == {"FINISHED"}
     np.testing.assert_allclose(np.array(rig.location), loc1, atol=1e-6)
     assert character.is_rig(rig)
