@@ -9,11 +9,12 @@ import bpy
 import numpy as np
 
 from . import preferences
-from .bridge import armature_io, mesh_io
-from .core import Params, load_model
+from .bridge import armature_io
+from .core import Params, caches, load_model, naming, ranges
 from .core import rigplan as rp
-from .core.errors import AtlasModelError
-from .core.rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
+from .core.errors import AtlasError, AtlasModelError, ParamsError
+from .core.kinds import IDENTITY_GROUPS, ParamGroup, Role
+from .core.rotation import channel_rotations, matrix_to_euler_xyz
 from .log import get_logger, log_once
 
 log = get_logger(__name__)
@@ -29,6 +30,8 @@ __all__ = [
     "iter_rigs",
     "model_for",
     "preset_names_for",
+    "problems",
+    "reset_params",
     "resolve_model",
     "rig_of",
     "set_params",
@@ -36,7 +39,7 @@ __all__ = [
 
 
 def is_rig(obj) -> bool:
-    return obj is not None and obj.type == "ARMATURE" and obj.atlas.role == "RIG"
+    return obj is not None and obj.type == "ARMATURE" and obj.atlas.role == Role.RIG
 
 
 def rig_of(obj):
@@ -45,7 +48,7 @@ def rig_of(obj):
         return None
     if is_rig(obj):
         return obj
-    if obj.atlas.role == "BODY" and is_rig(obj.parent):
+    if obj.atlas.role == Role.BODY and is_rig(obj.parent):
         return obj.parent
     return None
 
@@ -59,14 +62,44 @@ def iter_rigs(scene):
 
 
 def body_of(rig):
-    """The body mesh of a rig (the ``atlas.body`` pointer, else a child with role BODY)."""
+    """The body mesh of a rig (the ``atlas.body`` pointer, else a child with role BODY: a wrong
+    pointer is reported once; :func:`atlas_addon.rig.repair.repair_character` fixes it)."""
     body = rig.atlas.body
     if body is not None and body.type == "MESH" and body.parent == rig:
         return body
     for child in rig.children:
-        if child.type == "MESH" and child.atlas.role == "BODY":
+        if child.type == "MESH" and child.atlas.role == Role.BODY:
+            if body is not None:  # (None: a character from before the pointer, or a mesh-only copy)
+                log_once(
+                    log,
+                    f"body-pointer:{rig.name}",
+                    f"'{rig.name}': atlas.body points at '{body.name}', not its body mesh; using '{child.name}' "
+                    "(Repair Character fixes the pointer)",
+                    level=logging.WARNING,
+                )
             return child
     return None
+
+
+def problems(rig, model=None) -> list[str]:
+    """What is broken on a character, for the user (read-only; [] when it is whole). The live
+    corrective sink is checked by :func:`atlas_addon.drivers.correctives.sink.helper_problem`."""
+    out = []
+    body = body_of(rig)
+    if body is None:
+        return ["it has no body mesh (recreate the character)"]
+    if rig.atlas.body != body:
+        out.append("its body pointer (atlas.body) does not point at its body mesh")
+    if not any(m.type == "ARMATURE" and m.object == rig for m in body.modifiers):
+        out.append("its body has no Armature modifier deforming it with this rig")
+    key = body.data.shape_keys
+    if key is None:
+        out.append("its body has no shape keys (they carry the shape drivers)")
+    elif naming.BASIS_KEY not in key.key_blocks or naming.CORRECTIVE_KEY not in key.key_blocks:
+        out.append("its body lost the Basis or the corrective shape key")
+    if model is not None and len(body.data.vertices) != model.num_vertices:
+        out.append(f"its body has {len(body.data.vertices)} vertices, its model {model.num_vertices}")
+    return out
 
 
 def _prefs_default_model() -> str:
@@ -90,16 +123,15 @@ def model_for(rig):
     return resolve_model(rig.atlas.model_path)
 
 
-_FINGERPRINTS: dict[int, tuple[object, str]] = {}
+_FINGERPRINTS = caches.model_cache("rig_fingerprints", "rigplan.rig_fingerprint of each model")
 
 
 def model_fingerprint(model) -> str:
     """:func:`rig_fingerprint` of a model, cached per model object."""
-    hit = _FINGERPRINTS.get(id(model))
-    if hit is None or hit[0] is not model:
-        hit = (model, rp.rig_fingerprint(model))
-        _FINGERPRINTS[id(model)] = hit
-    return hit[1]
+    fp = _FINGERPRINTS.get(model)
+    if fp is None:
+        fp = _FINGERPRINTS[model] = rp.rig_fingerprint(model)
+    return fp
 
 
 def fingerprint_mismatch(rig, model) -> bool:
@@ -116,14 +148,17 @@ def preset_names_for(path: str) -> list[str]:
         return []
 
 
-_ORDER_CACHE: dict[int, tuple[tuple[str, ...], np.ndarray]] = {}
+_ORDER_CACHE = caches.cache(
+    "bone_orders", caches.Lifetime.BLEND, "joint index of each pose bone, by rig session_uid (signature: bone names)"
+)
 
 
 def bone_order(rig, model) -> np.ndarray:
+    """``order[k]`` = the joint of ``rig.pose.bones[k]`` (cached; checked against the bone names)."""
     names = tuple(pb.name for pb in rig.pose.bones)
-    key = rig.as_pointer()
+    key = rig.session_uid
     hit = _ORDER_CACHE.get(key)
-    if hit is not None and hit[0] == names:
+    if hit is not None and hit[0] == names and hit[2] is model:
         return hit[1]
     if len(names) != model.num_joints:
         raise AtlasModelError(f"'{rig.name}' has {len(names)} bones but its model has {model.num_joints} joints")
@@ -131,13 +166,8 @@ def bone_order(rig, model) -> np.ndarray:
         order = armature_io.bone_order(rig, model.joint_names)
     except KeyError as exc:
         raise AtlasModelError(f"'{rig.name}' has a bone the model does not know: {exc}") from None
-    _ORDER_CACHE[key] = (names, order)
+    _ORDER_CACHE[key] = (names, order, model)
     return order
-
-
-def clear_caches() -> None:
-    _ORDER_CACHE.clear()
-    _FINGERPRINTS.clear()
 
 
 def _check_sizes(rig, model) -> None:
@@ -152,19 +182,30 @@ def _check_sizes(rig, model) -> None:
 
 
 def _pose_from_bones(rig, order: np.ndarray) -> np.ndarray:
+    """Joint-order Euler XYZ pose from the pose bones' rotation channels. Bones a user switched to
+    another rotation mode are converted by :func:`~atlas_addon.core.rotation.channel_rotations`, the
+    conversion the live correctives use too, so parameters and correctives always agree."""
     pose = armature_io.read_pose_rotations(rig, order)
-    for k, pb in enumerate(rig.pose.bones):  # bones a user switched to another rotation mode
-        if pb.rotation_mode == "XYZ":
-            continue
-        if pb.rotation_mode == "QUATERNION":
-            w, x, y, z = pb.rotation_quaternion
-            m = quat_xyzw_to_matrix(np.array([x, y, z, w]))
-        elif pb.rotation_mode == "AXIS_ANGLE":
-            m = np.array(pb.matrix_basis.to_3x3().normalized())
-        else:
-            m = np.array(pb.rotation_euler.to_matrix())
-        pose[order[k]] = matrix_to_euler_xyz(m)
+    modes = [pb.rotation_mode for pb in rig.pose.bones]
+    other = [k for k, m in enumerate(modes) if m != "XYZ"]
+    if other:
+        eul, quat, aa = armature_io.read_rotation_channels(rig)
+        rot = channel_rotations([modes[k] for k in other], eul[other], quat[other], aa[other])
+        pose[order[other]] = matrix_to_euler_xyz(rot)
     return pose
+
+
+def _object_rotation(obj) -> np.ndarray:
+    """Euler XYZ of an object's rotation channels in any rotation mode (same conversion as bones)."""
+    if obj.rotation_mode == "XYZ":
+        return np.array(obj.rotation_euler, dtype=np.float64)
+    rot = channel_rotations(
+        [obj.rotation_mode],
+        np.array([obj.rotation_euler], dtype=np.float32),
+        np.array([obj.rotation_quaternion], dtype=np.float32),
+        np.array([obj.rotation_axis_angle], dtype=np.float32),
+    )
+    return matrix_to_euler_xyz(rot[0])
 
 
 def get_params(rig, model=None) -> Params:
@@ -173,10 +214,7 @@ def get_params(rig, model=None) -> Params:
     _check_sizes(rig, model)
     a = rig.atlas
     order = bone_order(rig, model)
-    if rig.rotation_mode == "XYZ":
-        grot = np.array(rig.rotation_euler, dtype=np.float64)
-    else:
-        grot = matrix_to_euler_xyz(np.array(rig.matrix_basis.to_3x3().normalized()))
+    grot = _object_rotation(rig)
     return Params(
         shape=armature_io.read_values(a.shape),
         expression=armature_io.read_values(a.expression),
@@ -203,13 +241,13 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
         )
     p = params.resolved(model)  # raises ParamsError when vectors are too long
     a = rig.atlas
-    ranges = (
-        (a.shape, p.shape, rp.SHAPE_RANGE),
-        (a.expression, p.expression, rp.EXPRESSION_RANGE),
-        (a.skeleton, p.skeleton, rp.LATENT_RANGE),
-        (a.attributes, p.skeletal_attributes, rp.ATTRIBUTE_RANGE),
+    limits = (
+        (a.shape, p.shape, ranges.SHAPE_RANGE),
+        (a.expression, p.expression, ranges.EXPRESSION_RANGE),
+        (a.skeleton, p.skeleton, ranges.LATENT_RANGE),
+        (a.attributes, p.skeletal_attributes, ranges.ATTRIBUTE_RANGE),
     )
-    for coll, vec, (lo, hi) in ranges:
+    for coll, vec, (lo, hi) in limits:
         if vec.size and (vec.min() < lo or vec.max() > hi):
             log.warning("parameters outside [%g, %g] are clamped on '%s'", lo, hi, rig.name)
         armature_io.write_values(coll, np.clip(vec, lo, hi))
@@ -229,6 +267,52 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
         body.data.shape_keys.update_tag()
 
 
+def reset_params(rig, groups, subgroup: str = "", model=None) -> None:
+    """Zero groups of a character's parameters (:class:`~atlas_addon.core.kinds.ParamGroup` values:
+    shape, expression, skeleton, attributes, pose, transform): the one place a reset is done, for
+    the API, the operators and the panels' per-group buttons.
+
+    ``subgroup`` limits ``expression`` to one expression group (Face panel) and ``attributes`` to
+    one attribute group (Skeleton panel); naming a subgroup without such parameters is an error.
+    Only what is reset is written (a shape reset leaves the pose bones and their rotation modes
+    alone). Resetting part of the identity (shape, skeleton, attributes) clears the stored preset
+    name: the preset no longer describes the body.
+    """
+    try:
+        wanted = [ParamGroup(g) for g in groups]
+    except ValueError as exc:
+        known = ", ".join(ParamGroup)
+        raise ParamsError(f"unknown parameter group: {exc} (groups: {known})") from None
+    model = model or model_for(rig)
+    p = get_params(rig, model)
+    a = rig.atlas
+    masks: dict[ParamGroup, np.ndarray] = {}
+    if subgroup:
+        masks = {
+            ParamGroup.EXPRESSION: np.array([naming.expression_group(it.name) == subgroup for it in a.expression]),
+            ParamGroup.ATTRIBUTES: np.array([it.group == subgroup for it in a.attributes]),
+        }
+        if not any(masks[g].any() for g in wanted if g in masks):
+            raise AtlasError(f"no parameters in group '{subgroup}'")
+    fields = {
+        ParamGroup.SHAPE: (p.shape,),
+        ParamGroup.EXPRESSION: (p.expression,),
+        ParamGroup.SKELETON: (p.skeleton,),
+        ParamGroup.ATTRIBUTES: (p.skeletal_attributes,),
+        ParamGroup.POSE: (p.pose,),
+        ParamGroup.TRANSFORM: (p.global_rotation, p.global_translation),
+    }
+    for g in wanted:
+        for vec in fields[g]:
+            if g in masks:
+                vec[masks[g]] = 0.0
+            else:
+                vec[...] = 0.0
+    set_params(rig, p, model, pose=ParamGroup.POSE in wanted, transform=ParamGroup.TRANSFORM in wanted)
+    if any(g in IDENTITY_GROUPS for g in wanted):
+        a.preset = ""
+
+
 def apply_corrective_flag(rig) -> None:
     """Mute/unmute the corrective shape key from ``atlas.correctives`` (the evaluator also reads it)."""
     if not is_rig(rig):
@@ -236,24 +320,7 @@ def apply_corrective_flag(rig) -> None:
     body = body_of(rig)
     if body is None or body.data.shape_keys is None:
         return
-    kb = body.data.shape_keys.key_blocks.get(rp.CORRECTIVE_KEY)
+    kb = body.data.shape_keys.key_blocks.get(naming.CORRECTIVE_KEY)
     if kb is not None:
         kb.mute = not (rig.atlas.correctives and rig.atlas.has_correctives)
         body.data.shape_keys.update_tag()
-
-
-def corrective_key(rig):
-    """The corrective shape key of a character (hook for the live-corrective evaluator), or None."""
-    body = body_of(rig)
-    if body is None or body.data.shape_keys is None:
-        return None
-    return body.data.shape_keys.key_blocks.get(rp.CORRECTIVE_KEY)
-
-
-def write_corrective_offsets(rig, offsets: np.ndarray, model=None) -> None:
-    """Set the corrective key to Basis + ``offsets`` (V, 3) (the live-corrective evaluator's write)."""
-    body = body_of(rig)
-    if body is None:
-        raise AtlasModelError(f"'{rig.name}' has no body mesh")
-    basis = mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY)
-    mesh_io.write_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY, basis + np.asarray(offsets, dtype=np.float32))

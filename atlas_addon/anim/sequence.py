@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import character
 from ..bridge import anim_io
-from ..core import rigplan as rp
+from ..core import ranges
 from ..core.errors import AtlasError, OutputError
 from ..core.sequence import FIELDS, IDENTITY_FIELDS, ParamsSequence
 from .state import RigState
@@ -34,10 +34,10 @@ _COLLECTION = {
     "skeletal_attributes": "attributes",
 }
 _RANGES = {
-    "shape": rp.SHAPE_RANGE,
-    "expression": rp.EXPRESSION_RANGE,
-    "skeleton": rp.LATENT_RANGE,
-    "skeletal_attributes": rp.ATTRIBUTE_RANGE,
+    "shape": ranges.SHAPE_RANGE,
+    "expression": ranges.EXPRESSION_RANGE,
+    "skeleton": ranges.LATENT_RANGE,
+    "skeletal_attributes": ranges.ATTRIBUTE_RANGE,
 }
 
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..bridge import armature_io, corrective_io
+from ..bridge import armature_io
 
 __all__ = ["RigState"]
 
@@ -37,7 +37,7 @@ class RigState:
             st.action = ad.action
             st.slot = getattr(ad, "action_slot", None)
         st.modes = [pb.rotation_mode for pb in rig.pose.bones]
-        st.euler, st.quat, st.axis_angle = corrective_io.read_rotation_channels(rig)
+        st.euler, st.quat, st.axis_angle = armature_io.read_rotation_channels(rig)
         st.obj = (
             tuple(rig.location),
             rig.rotation_mode,

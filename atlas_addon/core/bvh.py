@@ -199,11 +199,12 @@ def parse_bvh(text: str, path: str = "<bvh>") -> BvhFile:
                 _fail(path, f"CHANNELS count {t[1]!r} of {jname!r} is not an integer", n)
             if nch < 0 or nch > 6 or len(t) != 2 + nch:
                 _fail(path, f"CHANNELS of {jname!r}: count {t[1]} does not match the {len(t) - 2} names", n)
-            chans = []
+            chans: list[str] = []
             for c in t[2:]:
                 canon = _CHANNEL_LOOKUP.get(c.lower())
                 if canon is None:
                     _fail(path, f"unknown channel {c!r} of joint {jname!r}", n)
+                    continue  # unreachable: _fail raises
                 if canon in chans:
                     _fail(path, f"channel {canon} listed twice for joint {jname!r}", n)
                 chans.append(canon)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .params import Params
-from .rigplan import pose_preset
+from .posing import pose_preset
 from .rotation import axis_angle_to_matrix, matrix_to_euler_xyz
 
 __all__ = ["CMU_TEST_NAMES", "SyntheticSource", "tposed_source", "write_bvh"]
@@ -183,7 +183,7 @@ def tposed_source(
             if kids[i]:
                 c = kids[i][0]
                 d0, d1 = tpose[c] - tpose[i], ref[f, tj[c]] - ref[f, j]
-                D[f, i] = axis_angle_to_matrix(d1, twist * (f + 1)) @ _swing(d0, d1)
+                D[f, i] = axis_angle_to_matrix(d1, np.asarray(twist * (f + 1))) @ _swing(d0, d1)
             else:
                 D[f, i] = D[f, par[i]]
     root = ref[:, tj[0]].copy()

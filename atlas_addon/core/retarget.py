@@ -46,8 +46,8 @@ from typing import Any
 import numpy as np
 
 from .errors import BvhMappingError, JointMapError
+from .naming import joint_side, name_tokens
 from .params import Params
-from .rigplan import joint_side, name_tokens
 from .rotation import matrix_to_euler_xyz, quat_xyzw_to_matrix
 
 __all__ = [
@@ -159,7 +159,7 @@ class JointMap:
         return JointMap(self.name, {n: (n,) for n in target_names}, self.description, False, self.builtin)
 
 
-def _sided(left: dict[str, tuple[str, ...]]) -> dict[str, tuple[str, ...]]:
+def _sided(left: Mapping[str, tuple[str, ...]]) -> dict[str, tuple[str, ...]]:
     """Add the right side of a left-side table (ATLAS ``_l`` -> ``_r``, source Left/l/L -> Right/r/R)."""
     out = dict(left)
     for target, sources in left.items():
@@ -600,7 +600,7 @@ def plan_retarget(
             if src_of[c] >= 0:
                 sc = int(src_of[c])
                 d = template[c] - template[j]
-                n = np.linalg.norm(d)
+                n = float(np.linalg.norm(d))
                 if n > 1e-9 and sc != s and source.is_descendant(sc, s):
                     cos = float(d @ yaxis) / n
                     if cos > best_cos:
@@ -638,22 +638,22 @@ def plan_retarget(
             dt = ref_pos[best] - ref_pos[j]
             ds = src_rest[int(src_of[best])] - src_rest[s]
             aim[j] = tnames[best]
-        elif site_of[j] and source.end_sites[s] is not None:
+        elif site_of[j] and (end_site := source.end_sites[s]) is not None:
             offs = np.asarray(model.end_site_offsets)[site_of[j]]
             k = int(np.argmax(offs[:, 1] / np.maximum(np.linalg.norm(offs, axis=1), 1e-12)))
             site_dt = ref_frame[j] @ offs[k]
-            site_ds = source.end_sites[s] @ M.T - src_rest[s]
+            site_ds = end_site @ M.T - src_rest[s]
             # An End Site is anatomy in mocap files (head top, toe tip) but only a bone tail in files
             # exported from rigs whose bones point anywhere (+Z, any roll): use it only where it agrees
             # with the inherited alignment (within END_SITE_TOLERANCE), else inherit.
             pred = inherited @ site_dt
-            n = np.linalg.norm(pred) * np.linalg.norm(site_ds)
+            n = float(np.linalg.norm(pred) * np.linalg.norm(site_ds))
             if n > 1e-12 and float(pred @ site_ds) / n > math.cos(math.radians(END_SITE_TOLERANCE)):
                 dt, ds = site_dt, site_ds
                 aim[j] = f"end site {model.end_site_names[site_of[j][k]]}"
             else:
                 notes.append(f"the End Site of {source.names[s]!r} does not follow the limb: ignored")
-        if dt is not None and np.linalg.norm(dt) > 1e-9 and np.linalg.norm(ds) > 1e-9:
+        if dt is not None and ds is not None and np.linalg.norm(dt) > 1e-9 and np.linalg.norm(ds) > 1e-9:
             align[j] = _swing(dt, ds)
         else:
             align[j] = inherited
@@ -853,16 +853,8 @@ def unwrap_euler_xyz(euler: np.ndarray) -> np.ndarray:
         prev = e[f - 1]
         a = e[f]
         b = np.stack([a[..., 0] + np.pi, np.pi - a[..., 1], a[..., 2] + np.pi], axis=-1)
-        best = None
-        best_d = None
-        for c in (a, b):
-            c = prev + (c - prev + np.pi) % two_pi - np.pi  # nearest 2π shift per angle
-            d = np.sum((c - prev) ** 2, axis=-1)
-            if best is None:
-                best, best_d = c, d
-            else:
-                pick = d < best_d
-                best = np.where(pick[..., None], c, best)
-                best_d = np.where(pick, d, best_d)
-        e[f] = best
+        ca = prev + (a - prev + np.pi) % two_pi - np.pi  # nearest 2π shift per angle
+        cb = prev + (b - prev + np.pi) % two_pi - np.pi
+        pick = np.sum((cb - prev) ** 2, axis=-1) < np.sum((ca - prev) ** 2, axis=-1)
+        e[f] = np.where(pick[..., None], cb, ca)
     return e

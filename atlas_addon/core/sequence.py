@@ -68,7 +68,7 @@ def float32_text(values: np.ndarray) -> str:
     return "[" + ",".join(float32_text(x) for x in a) + "]"
 
 
-def _f32(x: np.float32) -> str:
+def _f32(x) -> str:
     s = str(np.float32(x))  # numpy prints the shortest round-trip repr of a float32
     if s in ("nan", "inf", "-inf"):
         raise SequenceFormatError("<value>", "non-finite values cannot be written")
