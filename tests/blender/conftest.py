@@ -56,6 +56,12 @@ def model_path(request, test_model_path):
 
 
 @pytest.fixture
+def default_body_path():
+    """Path of the default body alone, for properties only it has (fingers, hand basis, LODs)."""
+    return _default_path_or_skip()
+
+
+@pytest.fixture
 def model(model_path):
     return load_model(model_path)
 

@@ -6,7 +6,7 @@ import pytest
 from test_panels import Recorder, _context
 
 from atlas_addon import api, character
-from atlas_addon.core import ParamsError
+from atlas_addon.core import ParamsError, load_model
 from atlas_addon.core import hands as core_hands
 from atlas_addon.core import lod as core_lod
 from atlas_addon.core.measure import measure, measurer_for
@@ -27,10 +27,16 @@ def _draw(panel_cls, context):
 
 
 @pytest.fixture
-def body_path(model_path, model):
-    if not model.lod_names or core_hands.hand_layout(model, "left") is None:
-        pytest.skip("needs the default body (fingers, hand basis, LODs)")
-    return model_path
+def body_path(default_body_path):
+    """The default body: the test model has no fingers, hand basis or LODs (its own hands-panel case below)."""
+    return default_body_path
+
+
+@pytest.fixture
+def body_model(body_path):
+    model = load_model(body_path)
+    assert model.lod_names and core_hands.hand_layout(model, "left") is not None
+    return model
 
 
 # ------------------------------------------------------------------------------------------------ measurements
@@ -118,7 +124,8 @@ def test_operator_reports_errors(model_path):
 
 
 # ------------------------------------------------------------------------------------------------ hands
-def test_hand_presets_write_bones_and_correctives_follow(body_path, model):
+def test_hand_presets_write_bones_and_correctives_follow(body_path, body_model):
+    model = body_model
     rig = api.create_human(bpy.context, model=body_path, preset="average_male")
     assert len(rig.atlas.hand_left) == model.hand_pca("left")[2].shape[0] == 9
     pose = api.hand_pose(rig, "left", "fist")
@@ -144,7 +151,8 @@ def test_hand_presets_write_bones_and_correctives_follow(body_path, model):
     np.testing.assert_allclose(q.pose[j], 0.5 * (p.pose[j] + rel[j]), atol=1e-5)
 
 
-def test_hand_sliders_and_keys(body_path, model):
+def test_hand_sliders_and_keys(body_path, body_model):
+    model = body_model
     rig = api.create_human(bpy.context, model=body_path)
     scene = bpy.context.scene
     rig.atlas.hand_right[0].value = 1.5  # the update writes the right hand's bones
@@ -168,7 +176,8 @@ def test_hand_sliders_and_keys(body_path, model):
     np.testing.assert_allclose(api.evaluated_vertices(rig), model.forward(pm, correctives=True).vertices, atol=2e-5)
 
 
-def test_hand_operators_mirror_and_panel(body_path, model):
+def test_hand_operators_mirror_and_panel(body_path, body_model):
+    model = body_model
     rig = api.create_human(bpy.context, model=body_path, name="H")
     assert bpy.ops.atlas.hand_pose(side="LEFT", pose="PINCH") == {"FINISHED"}
     assert bpy.ops.atlas.hand_mirror(source="LEFT") == {"FINISHED"}
@@ -283,7 +292,8 @@ def test_lod_at_creation_operator_undo_and_reload(model_path, model, tmp_path):
     assert any(e.kind == "operator_menu_enum" for e in lay.log)
 
 
-def test_lod_live_correctives(body_path, model):
+def test_lod_live_correctives(body_path, body_model):
+    model = body_model
     rig = api.create_human(bpy.context, model=body_path, lod="notoes")
     api.hand_pose(rig, "left", "fist")
     p = api.get_params(rig)

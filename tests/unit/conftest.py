@@ -14,3 +14,13 @@ def any_model(request):
             pytest.skip("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz not built")
         return load_model()
     return make_test_model()
+
+
+@pytest.fixture(scope="module")
+def default_body():
+    """The built-in default body alone, for properties only a realistic body has."""
+    from atlas_addon.core.model import default_model_path, load_model
+
+    if not default_model_path().is_file():
+        pytest.skip("DEFAULT BODY MISSING: atlas_addon/data/atlas_default.npz not built")
+    return load_model()

@@ -312,9 +312,9 @@ def test_solver_uses_the_decoupling(any_model):
     assert rep.after.arm_span > m0.arm_span  # a taller body keeps its proportions (not held)
 
 
-def test_solver_holds_untargeted(any_model):
-    if any_model.num_shape < 10:
-        pytest.skip("4 shape components cannot hold 7 girths")
+def test_solver_holds_untargeted(default_body):
+    """On the default body (the test model's 4 shape components cannot hold 7 girths)."""
+    any_model = default_body
     start = any_model.presets[any_model.preset_names[0]].resolved(any_model)
     m0 = measure(any_model, start)
     rep = solve_measurements(any_model, start, {"waist": m0.waist - 0.04}, hold="girths")
