@@ -82,3 +82,56 @@ class MetadataError(ModelFormatError):
 
 class ParamsError(AtlasError):
     """A :class:`~atlas_addon.core.params.Params` value does not fit the model."""
+
+
+# ---------------------------------------------------------------------- single-image fitting (issue 12)
+# Every bad fitting input raises a FitError subclass whose message names the problem; callers
+# (operators, headless, api.fit_image) report it and leave the scene unchanged.
+
+
+class FitError(AtlasError):
+    """A single-image fit could not run on these inputs."""
+
+
+class FitImageError(FitError):
+    """The photo is missing, unreadable or empty."""
+
+
+class FitMaskError(FitError):
+    """The mask is missing, unreadable, empty, or does not have the photo's size."""
+
+
+class KeypointFileError(FitError):
+    """A keypoints file is missing, not JSON, or not in a known layout."""
+
+
+class KeypointCountError(KeypointFileError):
+    """A keypoint list has the wrong number of entries for its format."""
+
+
+class NoVisibleKeypointsError(FitError):
+    """No keypoint is visible (all confidence flags are zero)."""
+
+
+class DegenerateKeypointsError(FitError):
+    """The visible keypoints are all on one spot (or too few to place a body)."""
+
+
+class PersonTooSmallError(FitError):
+    """The person is smaller than the fitter can work with (< 64 px tall)."""
+
+
+class FocalLengthError(FitError):
+    """The focal length is NaN, infinite or not positive."""
+
+
+class DetectorUnavailableError(FitError):
+    """No keypoints were given and the optional detector (mediapipe) is not installed."""
+
+
+class DetectionFailedError(FitError):
+    """The detector found no person in the photo."""
+
+
+class FitCancelledError(FitError):
+    """The fit was cancelled (Esc); nothing was changed."""

@@ -20,7 +20,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SkeletonState", "depth_levels", "forward_kinematics", "similarity_matrices"]
+__all__ = [
+    "SkeletonState",
+    "depth_levels",
+    "forward_kinematics",
+    "parent_frames",
+    "similarity_matrices",
+    "subtree_matrix",
+]
 
 
 @dataclass
@@ -113,3 +120,42 @@ def forward_kinematics(
         r[lvl] = pr @ rl[lvl]
         s[lvl] = ps * sl[lvl]
     return SkeletonState(t, r, s)
+
+
+# ---------------------------------------------------------------------- derivative helpers
+# Shared by the analytic Jacobians of the forward pass (core.fitting.points). They only read a
+# SkeletonState; forward results are unchanged.
+
+
+def subtree_matrix(parents: np.ndarray) -> np.ndarray:
+    """``(J, J)`` float matrix ``D[k, j] = 1`` if joint j is k itself or an ancestor of k.
+
+    A parameter of joint j (its rotation, translation or scale) moves exactly the joints k with
+    ``D[k, j] = 1``, so sums over "everything below j" are products with D.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    J = parents.size
+    d = np.zeros((J, J), dtype=np.float64)
+    for k in range(J):  # parents precede children: copy the parent's row, add self
+        p = parents[k]
+        if p >= 0:
+            d[k] = d[p]
+        d[k, k] = 1.0
+    return d
+
+
+def parent_frames(
+    state: SkeletonState, parents: np.ndarray, global_rotation: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """World rotation ``(J, 3, 3)`` and scale ``(J,)`` of each joint's parent (roots: the global
+    rotation, unit scale). A local translation δ of joint j moves its subtree by ``s_p R_p δ``."""
+    parents = np.asarray(parents, dtype=np.int64)
+    rg = np.eye(3) if global_rotation is None else np.asarray(global_rotation, dtype=np.float64)
+    has = parents >= 0
+    pr = np.empty_like(state.rotations)
+    ps = np.empty_like(state.scales)
+    pr[has] = state.rotations[parents[has]]
+    ps[has] = state.scales[parents[has]]
+    pr[~has] = rg
+    ps[~has] = 1.0
+    return pr, ps

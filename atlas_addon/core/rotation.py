@@ -16,6 +16,7 @@ import numpy as np
 
 __all__ = [
     "axis_angle_to_matrix",
+    "euler_xyz_axes",
     "euler_xyz_to_matrix",
     "matrix_to_euler_xyz",
     "matrix_to_quat_xyzw",
@@ -41,6 +42,27 @@ def euler_xyz_to_matrix(euler: np.ndarray) -> np.ndarray:
     out[..., 2, 0] = -sy
     out[..., 2, 1] = cy * sx
     out[..., 2, 2] = cy * cx
+    return out
+
+
+def euler_xyz_axes(euler: np.ndarray) -> np.ndarray:
+    """Rotation axes of the three Euler angles ``(..., 3)`` -> ``(..., 3, 3)`` (row l = axis of angle l).
+
+    For ``R = Rz(z) Ry(y) Rx(x)`` applied in some frame ``B`` (world rotation ``B R``), a change ``dθ_l``
+    of angle l rotates everything that hangs below it about the world axis ``B @ axes[l]`` by ``dθ_l``:
+    x turns about ``Rz Ry e_x``, y about ``Rz e_y``, z about ``e_z``. This is what the analytic Jacobians
+    of the forward pass (``core.fitting``) need; it never changes forward results.
+    """
+    e = np.asarray(euler, dtype=np.float64)
+    cy, cz = np.cos(e[..., 1]), np.cos(e[..., 2])
+    sy, sz = np.sin(e[..., 1]), np.sin(e[..., 2])
+    out = np.zeros((*e.shape[:-1], 3, 3), dtype=np.float64)
+    out[..., 0, 0] = cz * cy  # Rz Ry e_x = first column of Rz Ry
+    out[..., 0, 1] = sz * cy
+    out[..., 0, 2] = -sy
+    out[..., 1, 0] = -sz  # Rz e_y
+    out[..., 1, 1] = cz
+    out[..., 2, 2] = 1.0  # e_z
     return out
 
 
