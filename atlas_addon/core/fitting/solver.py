@@ -381,7 +381,7 @@ class _Fitter:
             JtJ = J.T @ J
             g = J.T @ r
             improved = False
-            for _try in range(6):
+            for _try in range(10):
                 A = JtJ + lam * (np.diag(np.diag(JtJ)) + 1e-6 * np.eye(layout.size))
                 try:
                     dx = -np.linalg.solve(A, g)
@@ -396,7 +396,7 @@ class _Fitter:
                     lam = max(lam / 3.0, 1e-7)
                     improved = True
                     break
-                lam *= 4.0
+                lam *= 10.0
             if not improved:
                 break
             cost, r, J = objective(p, layout)
