@@ -64,7 +64,8 @@ class FitSettings:
     focal_grid_mm: tuple[float, ...] = (28.0, 35.0, 50.0, 70.0, 100.0)
     camera_iterations: int = 12
     headings: int = 8  # stage-1 starts, evenly spaced around the vertical axis
-    pose_prior: tuple[float, ...] = (3.0, 1.0, 0.3)  # annealed L2 pose-prior weights
+    hypotheses: int = 2  # distinct stage-1 solutions taken through stage 2 (the best final cost wins)
+    pose_prior: tuple[float, ...] = (3.0, 1.0, 1.0)  # annealed L2 pose-prior weights
     pose_iterations: tuple[int, ...] = (12, 12, 20)
     focal_search_iterations: tuple[int, ...] = (8, 8)
     skeleton_prior: float = 0.25
@@ -212,6 +213,11 @@ class _Layout:
             if b in jac:
                 out[:, :, s] = jac[b]
         return out
+
+
+def _heading(p: Params) -> float:
+    f = euler_xyz_to_matrix(p.global_rotation) @ np.array([0.0, -1.0, 0.0])
+    return math.atan2(f[0], -f[1])
 
 
 def _gm(e2: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
@@ -451,14 +457,20 @@ class _Fitter:
             body = evaluate_body(self.model, p, correctives=False)
             return self._keypoints(body, cam, lay, sel)
 
-        best = None
+        found = []
         for h in range(self.cfg.headings):
             heading = 2 * np.pi * h / self.cfg.headings
             p0 = self._init_global(cam, heading)
             p, cost = yield from self.run_lm(p0, layout, objective, self.cfg.camera_iterations)
-            if best is None or cost < best[1]:
-                best = (p, cost)
-        return best[0]
+            found.append((cost, h, p))
+        found.sort(key=lambda c: c[0])
+        # distinct solutions (headings more than 60° apart), best first
+        out: list[Params] = []
+        for _cost, _h, p in found:
+            yaw = _heading(p)
+            if all(abs(math.remainder(yaw - _heading(q), 2 * math.pi)) > math.radians(60) for q in out):
+                out.append(p)
+        return out[: max(1, self.cfg.hypotheses)]
 
     # -------------------------------------------------------------- stage 2: skeleton + pose
     def _skeleton_stage(self, p: Params, cam: Camera, iterations: tuple[int, ...]):
@@ -588,27 +600,31 @@ class _Fitter:
         n_exp = len(candidates) * (cfg.headings * cfg.camera_iterations + sum(cfg.focal_search_iterations))
         for f in candidates:
             cam = Camera(f, inp.width, inp.height, default_camera_matrix())
-            gen = self._camera_stage(cam)
-            p = yield from self._drive(gen, lambda: tick("camera", 0.0, w_cam, n_exp, f"camera (f = {f:.0f} px)"))
+            msg = f"camera (f = {f:.0f} px)"
+            starts = yield from self._drive(self._camera_stage(cam), lambda m=msg: tick("camera", 0.0, w_cam, n_exp, m))
             if len(candidates) > 1:
-                gen = self._skeleton_stage(p, cam, cfg.focal_search_iterations)
-                p, cost = yield from self._drive(
-                    gen, lambda: tick("camera", 0.0, w_cam, n_exp, f"focal search (f = {f:.0f} px)")
-                )
+                msg = f"focal search (f = {f:.0f} px)"
+                gen = self._skeleton_stage(starts[0], cam, cfg.focal_search_iterations)
+                _p, cost = yield from self._drive(gen, lambda m=msg: tick("camera", 0.0, w_cam, n_exp, m))
             else:
                 cost = 0.0
             self.history.append({"stage": "camera", "focal_px": f, "cost": cost})
             if best is None or cost < best[2]:
-                best = (p, cam, cost)
-        p, cam, _ = best
+                best = (starts, cam, cost)
+        starts, cam, _ = best
         times["camera"] = time.perf_counter() - t0
-        # stage 2
+        # stage 2, from each distinct stage-1 solution
         t1 = time.perf_counter()
         counter["n"] = 0
-        n_exp = sum(cfg.pose_iterations)
-        gen = self._skeleton_stage(p, cam, cfg.pose_iterations)
-        p, cost = yield from self._drive(gen, lambda: tick("skeleton", w_cam, w_skel, n_exp, "skeleton and pose"))
-        self.history.append({"stage": "skeleton", "cost": cost})
+        n_exp = sum(cfg.pose_iterations) * len(starts)
+        found = []
+        for k, p0 in enumerate(starts):
+            gen = self._skeleton_stage(p0, cam, cfg.pose_iterations)
+            msg = f"skeleton and pose ({k + 1}/{len(starts)})"
+            p, cost = yield from self._drive(gen, lambda m=msg: tick("skeleton", w_cam, w_skel, n_exp, m))
+            self.history.append({"stage": "skeleton", "start": k, "cost": cost})
+            found.append((cost, k, p))
+        cost, _, p = min(found, key=lambda c: c[0])
         times["skeleton"] = time.perf_counter() - t1
         # stage 3
         mask_iou = None
