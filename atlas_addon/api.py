@@ -28,6 +28,7 @@ from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
 from .drivers.correctives import bake, evaluator
+from .fit import job as fit_job
 from .rig import builder
 
 __all__ = [
@@ -42,7 +43,9 @@ __all__ = [
     "evaluated_joint_matrices",
     "evaluated_vertices",
     "find_characters",
+    "fit_image",
     "get_params",
+    "iter_fit_image",
     "measurements",
     "model_of",
     "pose_preset",
@@ -54,6 +57,7 @@ __all__ = [
     "sample",
     "set_correctives_enabled",
     "set_params",
+    "use_fit_camera",
 ]
 
 
@@ -293,3 +297,72 @@ def repair_correctives(armature) -> bool:
 
 def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
+
+
+# ------------------------------------------------------------------ single-image fitting (issue 12)
+def iter_fit_image(
+    armature=None,
+    image: str = "",
+    mask: str | None = None,
+    keypoints: str | None = None,
+    focal_px: float | None = None,
+    settings=None,
+    scene=None,
+    name: str = "ATLAS",
+):
+    """Step generator of :func:`fit_image`: yields ``core.fitting.FitProgress``, returns the
+    ``FitResult``. Nothing is written before the last step; closing the generator cancels."""
+    scene = scene or bpy.context.scene
+    if armature is not None:
+        rig = _rig(armature)
+        model = character.model_for(rig)
+        start = character.get_params(rig, model)
+        model_arg = None
+    else:
+        rig, start = None, None
+        model, path = _resolve(None)
+        model_arg = path or None
+    job = fit_job.prepare(fit_job.FitRequest(image, mask, keypoints, focal_px), start)
+    job = yield from fit_job.iter_fit_image(model, job, settings)
+    if rig is None:
+        rig = create_human(scene, model=model_arg, params=job.result.params, name=name)
+    fit_job.apply_result(scene, rig, job, model)
+    job.result.applied_to = rig
+    return job.result
+
+
+def fit_image(
+    armature=None,
+    image: str = "",
+    mask: str | None = None,
+    keypoints: str | None = None,
+    focal_px: float | None = None,
+    settings=None,
+    scene=None,
+    progress=None,
+):
+    """Fit a character to one photo (see docs/fitting.md) and return the ``core.fitting.FitResult``.
+
+    armature : the character to fit (None = a new character with the default model)
+    image, mask, keypoints : file paths (mask and keypoints optional; without keypoints the optional
+        MediaPipe detector runs and its mask is used when no mask is given)
+    focal_px : focal length in pixels (None = estimate); see ``core.fitting.focal_mm_to_px``
+    progress : optional callable receiving each ``FitProgress``
+
+    On success the character carries the fitted shape, skeleton latents, pose and global transform
+    (expression kept), ``ATLAS_fit_camera`` matches the photo (``result.applied_to`` is the rig).
+    Bad inputs raise ``FitError`` subclasses and change nothing.
+    """
+    gen = iter_fit_image(armature, image, mask, keypoints, focal_px, settings, scene)
+    try:
+        while True:
+            step = next(gen)
+            if progress is not None:
+                progress(step)
+    except StopIteration as stop:
+        return stop.value
+
+
+def use_fit_camera(armature, scene=None):
+    """Make the character's ``ATLAS_fit_camera`` the scene camera with the photo's resolution."""
+    return fit_job.use_fit_camera(scene or bpy.context.scene, _rig(armature))

@@ -114,6 +114,50 @@ ROLE_ITEMS = [
 ]
 
 
+# ---------------------------------------------------------------------- single-image fitting (issue 12)
+class ATLAS_PG_fit_settings(bpy.types.PropertyGroup):
+    """Fit-panel inputs (on the scene, like the Create-panel settings)."""
+
+    image_path: StringProperty(name="Image", subtype="FILE_PATH", description="Photo of one person")
+    mask_path: StringProperty(
+        name="Mask",
+        subtype="FILE_PATH",
+        description="Optional person mask (PNG/EXR, person = non-zero, same size as the image); "
+        "empty = the detector's mask, or none",
+    )
+    keypoints_path: StringProperty(
+        name="Keypoints",
+        subtype="FILE_PATH",
+        description="Optional keypoints JSON (COCO-17, OpenPose BODY_25, BlazePose-33); empty = run the "
+        "optional MediaPipe detector",
+    )
+    estimate_focal: BoolProperty(
+        name="Estimate Focal Length", default=True, description="Estimate the focal length over a small grid"
+    )
+    focal_mm: FloatProperty(
+        name="Focal Length",
+        default=50.0,
+        min=1.0,
+        max=1000.0,
+        unit="CAMERA",
+        description="Lens focal length on a 36 mm sensor (spanning the image's larger side)",
+    )
+
+
+class ATLAS_PG_fit_result(bpy.types.PropertyGroup):
+    """Figures of a character's last fit (shown in the Fit panel)."""
+
+    has_fit: BoolProperty(name="Has Fit", default=False)
+    image_path: StringProperty(name="Image", subtype="FILE_PATH")
+    keypoint_error_px: FloatProperty(name="Keypoint Error", description="Mean keypoint error (px)")
+    mask_iou: FloatProperty(name="Mask IoU", default=-1.0, description="IoU of rendered and target mask (-1 = none)")
+    seconds: FloatProperty(name="Seconds", description="Fit time")
+    focal_px: FloatProperty(name="Focal (px)")
+    width: IntProperty(name="Width")
+    height: IntProperty(name="Height")
+    camera: PointerProperty(type=bpy.types.Object, name="Camera", description="The camera matching the photo")
+
+
 class ATLAS_PG_character(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLE_ITEMS, default="NONE")
     model_path: StringProperty(
@@ -169,6 +213,7 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
     body: PointerProperty(type=bpy.types.Object, name="Body", description="The character's body mesh")
     preset: StringProperty(name="Preset", description="Last preset applied")
     seed: IntProperty(name="Seed", default=0, description="Seed of the last random identity")
+    fit: PointerProperty(type=ATLAS_PG_fit_result)  # single-image fitting (issue 12)
     show_all_shapes: BoolProperty(name="Show All", default=False, description="Show every surface shape slider")
     attribute_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
     expression_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
@@ -208,6 +253,7 @@ class ATLAS_PG_scene(bpy.types.PropertyGroup):
     preset: EnumProperty(name="Preset", items=_preset_items, description="Identity of new characters")
     use_random: BoolProperty(name="Random", default=False, description="Draw a random identity from the model prior")
     seed: IntProperty(name="Seed", default=0, min=0, description="Random seed")
+    fit: PointerProperty(type=ATLAS_PG_fit_settings)  # single-image fitting (issue 12)
 
 
 PROPERTY_CLASSES = (
@@ -216,6 +262,8 @@ PROPERTY_CLASSES = (
     ATLAS_PG_latent_value,
     ATLAS_PG_attribute_value,
     ATLAS_PG_ui_group,
+    ATLAS_PG_fit_settings,  # before the groups that point to them
+    ATLAS_PG_fit_result,
     ATLAS_PG_character,
     ATLAS_PG_scene,
 )

@@ -124,7 +124,10 @@ def main(argv=None) -> int:
             f"   ({mean('mpjpe'):.1f}; {mean('pve'):.1f}; {mean('iou'):.3f}; {mean('kp'):.2f}; {mean('s'):.1f}){extra}"
         )
     print(f"peak RAM {_peak_mb():.0f} MB (whole process incl. Blender)")
-    print("goals (main, 2 cores): PA-MPJPE <= 25 mm, PA-PVE <= 30 mm, IoU >= 0.95, <= 20 s, <= 1.5 GB; noise3 PA-MPJPE <= 40 mm")
+    print(
+        "goals (main, 2 cores): PA-MPJPE <= 25 mm, PA-PVE <= 30 mm, IoU >= 0.95, <= 20 s, <= 1.5 GB; "
+        "noise3 PA-MPJPE <= 40 mm"
+    )
     return 0
 
 

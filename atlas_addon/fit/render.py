@@ -13,6 +13,7 @@ Measured (2 shared cores, 512², 27.5k triangles): ≈ 50–90 ms per render inc
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 
@@ -122,10 +123,8 @@ class MaskRenderer:
         ):
             ob = getattr(self, item, None)
             if ob is not None:
-                try:
+                with contextlib.suppress(ReferenceError):
                     coll.remove(ob)
-                except ReferenceError:
-                    pass
                 setattr(self, item, None)
         try:
             if os.path.exists(self._path):

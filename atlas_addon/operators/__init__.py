@@ -1,7 +1,11 @@
 """Operators (``atlas.*``)."""
 
-from . import character_ops, corrective_ops
+from . import character_ops, corrective_ops, fit_ops
 
-OPERATOR_CLASSES = (*character_ops.OPERATOR_CLASSES, *corrective_ops.OPERATOR_CLASSES)
+OPERATOR_CLASSES = (
+    *character_ops.OPERATOR_CLASSES,
+    *corrective_ops.OPERATOR_CLASSES,
+    *fit_ops.OPERATOR_CLASSES,  # single-image fitting (issue 12)
+)
 
 __all__ = ["OPERATOR_CLASSES"]

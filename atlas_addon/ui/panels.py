@@ -279,6 +279,50 @@ class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
             sub.label(text="No pose correctives in this model")
 
 
+# ---------------------------------------------------------------------- single-image fitting (issue 12)
+class ATLAS_PT_fit(_AtlasPanel, bpy.types.Panel):
+    """Fit the active character (or a new one) to a photo; shows the last fit's figures."""
+
+    bl_idname = "ATLAS_PT_fit"
+    bl_label = "Fit"
+    bl_parent_id = "ATLAS_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.atlas.fit
+        col = layout.column()
+        col.prop(s, "image_path")
+        col.prop(s, "mask_path")
+        col.prop(s, "keypoints_path")
+        row = col.row(align=True)
+        row.prop(s, "estimate_focal", text="Estimate Focal")
+        sub = row.row()
+        sub.enabled = not s.estimate_focal
+        sub.prop(s, "focal_mm", text="")
+        rig = character.active_rig(context)
+        text = f"Fit '{rig.name}'" if rig is not None else "Fit New Character"
+        layout.operator("atlas.fit_image", text=text, icon="IMAGE_REFERENCE")
+        if not s.keypoints_path:
+            layout.label(text="No keypoints file: the optional MediaPipe detector runs", icon="INFO")
+        if rig is None or not rig.atlas.fit.has_fit:
+            return
+        f = rig.atlas.fit
+        box = layout.box()
+        box.label(text="Last fit", icon="CHECKMARK")
+        grid = box.grid_flow(columns=2, even_columns=True)
+        grid.label(text="Keypoint error")
+        grid.label(text=f"{f.keypoint_error_px:.1f} px")
+        grid.label(text="Mask IoU")
+        grid.label(text="—" if f.mask_iou < 0 else f"{f.mask_iou:.3f}")
+        grid.label(text="Time")
+        grid.label(text=f"{f.seconds:.1f} s")
+        grid.label(text="Photo")
+        grid.label(text=f"{f.width}×{f.height} px")
+        if f.camera is not None:
+            box.operator("atlas.fit_use_camera", icon="CAMERA_DATA")
+
+
 PANEL_CLASSES = (
     ATLAS_PT_main,
     ATLAS_PT_create,
@@ -287,4 +331,5 @@ PANEL_CLASSES = (
     ATLAS_PT_face,
     ATLAS_PT_measurements,
     ATLAS_PT_pose,
+    ATLAS_PT_fit,  # single-image fitting (issue 12)
 )

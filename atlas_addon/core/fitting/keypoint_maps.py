@@ -441,7 +441,8 @@ def parse_keypoints(data: Any, fmt: str | None = None, image_size: tuple[int, in
                 people.append(_triplets(one, len(FORMATS[f]), f, f"keypoints[{i}]" if many else "keypoints"))
         else:
             raise KeypointFileError(
-                "unknown keypoints layout: expected 'keypoints' (+ 'format'), 'people' (OpenPose) or 'annotations' (COCO)"
+                "unknown keypoints layout: expected 'keypoints' (+ 'format'), "
+                "'people' (OpenPose) or 'annotations' (COCO)"
             )
     else:
         raise KeypointFileError("keypoints must be a JSON object or list")

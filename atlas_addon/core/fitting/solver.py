@@ -120,6 +120,8 @@ class FitResult:
     stage_seconds: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     history: list[dict[str, Any]] = field(default_factory=list)
+    fitted_mask: np.ndarray | None = None  # (H, W) bool: the renderer's final mask (set by the add-on)
+    applied_to: Any = None  # the Blender armature the fit was written to (set by the add-on)
 
     def to_json(self, model) -> dict[str, Any]:
         """The ``fit.json`` document (schema in docs/fitting.md)."""
@@ -249,6 +251,10 @@ class _Fitter:
         self.pose_joints = fit_pose_joints(model)
         expr = np.zeros(model.num_expression) if inputs.expression is None else inputs.expression
         self.base = Params(expression=expr).resolved(model)
+        if inputs.start is not None:  # joints the fit does not estimate (fingers, jaw, eyes) keep their pose
+            start = inputs.start.resolved(model)
+            keep = np.setdiff1d(np.arange(model.num_joints), self.pose_joints)
+            self.base.pose[keep] = start.pose[keep]
         self.base_rest = model.rest_surface(Params(expression=expr), correctives=False)[0].astype(np.float64)
         self.kp_points, self.kp_weight, missing = model_points(model, kp.format, self.base_rest)
         if missing:
