@@ -696,7 +696,7 @@ class _Fitter:
         q = p.copy()
         q.global_rotation = matrix_to_euler_xyz(rz @ rg)
         q.global_translation = rz @ p.global_translation
-        verts = self.model.forward(q, correctives=False).vertices
+        verts = self.model.forward(q, correctives=self.cfg.correctives).vertices
         root = self.model.skeleton(q).translations[0]
         shift = np.array([-root[0], -root[1], -float(verts[:, 2].min())])
         q.global_translation = q.global_translation + shift
