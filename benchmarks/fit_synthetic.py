@@ -22,6 +22,7 @@ and the process's peak RAM. Timings are on whatever shares the CPU with this run
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import sys
@@ -82,9 +83,10 @@ def main(argv=None) -> int:
                     mask=None if var in ("kponly", "joint") else gt_mask,
                     focal_px=None if var == "focal" else sc.camera.focal_px,
                 )
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 res = fit(model, inputs, render, settings)
                 secs = time.perf_counter() - t
+                cpu = time.process_time() - c
                 out = model.forward(res.params)
                 fit_mask = render(out.vertices, res.camera) >= 0
                 vis = kp.confidence > 0
@@ -95,18 +97,22 @@ def main(argv=None) -> int:
                     "iou": iou(fit_mask, gt_mask),
                     "kp": float(np.linalg.norm(res.projected_keypoints[vis] - sc.keypoints.xy[vis], axis=1).mean()),
                     "s": secs,
+                    "cpu": cpu,
                     "f_err": 100.0 * (res.camera.focal_px / sc.camera.focal_px - 1.0),
                 }
                 rows[var].append(row)
                 if var == variants[0]:
                     print(
                         f"  scene {seed}: PA-MPJPE {row['mpjpe']:6.1f} mm  PA-PVE {row['pve']:6.1f} mm  "
-                        f"IoU {row['iou']:.3f}  kp {row['kp']:5.2f} px  {secs:5.1f} s  "
+                        f"IoU {row['iou']:.3f}  kp {row['kp']:5.2f} px  {secs:5.1f} s ({cpu:4.1f} s CPU)  "
                         f"(f {sc.camera.focal_mm:.0f} mm, peak {_peak_mb():.0f} MB)",
                         flush=True,
                     )
     print()
-    print(f"{'variant':10s} {'PA-MPJPE':>9s} {'PA-PVE':>8s} {'IoU':>6s} {'kp px':>6s} {'s/img':>6s}  (medians; mean)")
+    print(
+        f"{'variant':10s} {'PA-MPJPE':>9s} {'PA-PVE':>8s} {'IoU':>6s} {'kp px':>6s} {'s/img':>6s} {'CPU s':>6s}"
+        "  (medians; means)"
+    )
     for var in variants:
         r = rows[var]
         if not r:
@@ -121,9 +127,13 @@ def main(argv=None) -> int:
         extra = f"  focal err median {med('f_err'):+.1f} %" if var == "focal" else ""
         print(
             f"{var:10s} {med('mpjpe'):9.1f} {med('pve'):8.1f} {med('iou'):6.3f} {med('kp'):6.2f} {med('s'):6.1f}"
+            f" {med('cpu'):6.1f}"
             f"   ({mean('mpjpe'):.1f}; {mean('pve'):.1f}; {mean('iou'):.3f}; {mean('kp'):.2f}; {mean('s'):.1f}){extra}"
         )
     print(f"peak RAM {_peak_mb():.0f} MB (whole process incl. Blender)")
+    print(
+        f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times include waiting)"
+    )
     print(
         "goals (main, 2 cores): PA-MPJPE <= 25 mm, PA-PVE <= 30 mm, IoU >= 0.95, <= 20 s, <= 1.5 GB; "
         "noise3 PA-MPJPE <= 40 mm"

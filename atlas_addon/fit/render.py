@@ -14,7 +14,9 @@ Measured (2 shared cores, 512², 27.5k triangles): ≈ 50–90 ms per render inc
 from __future__ import annotations
 
 import contextlib
+import contextlib
 import os
+import sys
 import tempfile
 
 import bpy
@@ -41,6 +43,29 @@ def apply_camera(cam_obj: bpy.types.Object, camera: Camera) -> None:
     from mathutils import Matrix
 
     cam_obj.matrix_world = Matrix([list(map(float, row)) for row in camera.matrix_world])
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence Blender's per-render "Fra: … Saved …" lines on stdout in background mode (a fit
+    renders a dozen times); the UI has no console to spare either way."""
+    if not bpy.app.background:
+        yield
+        return
+    try:
+        sys.stdout.flush()
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured/replaced stdout: nothing to silence
+        yield
+        return
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 class MaskRenderer:
@@ -99,7 +124,8 @@ class MaskRenderer:
     def __call__(self, vertices: np.ndarray, camera: Camera) -> np.ndarray:
         fit_io.write_vertices(self.mesh, vertices)
         apply_camera(self.cam, camera)
-        bpy.ops.render.render(write_still=True, scene=self.scene.name)
+        with _quiet():
+            bpy.ops.render.render(write_still=True, scene=self.scene.name)
         img = bpy.data.images.load(self._path, check_existing=False)
         try:
             img.colorspace_settings.name = "Non-Color"

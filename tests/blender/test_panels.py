@@ -75,7 +75,7 @@ def test_panels_without_character(test_model_path):
     assert [o.idname for o in ops] == ["atlas.add_human"] and ops[0].use_scene_settings is True
     assert {e.args[1] for e in lay.props()} >= {"model_path", "use_random", "preset"}
     for cls in PANEL_CLASSES:
-        if cls.bl_idname not in ("ATLAS_PT_main", "ATLAS_PT_create"):
+        if cls.bl_idname not in ("ATLAS_PT_main", "ATLAS_PT_create", "ATLAS_PT_fit"):  # Fit can make a new one
             assert not cls.poll(ctx), cls.bl_idname
 
 
