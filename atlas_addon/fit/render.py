@@ -14,7 +14,6 @@ Measured (2 shared cores, 512², 27.5k triangles): ≈ 50–90 ms per render inc
 from __future__ import annotations
 
 import contextlib
-import contextlib
 import os
 import sys
 import tempfile

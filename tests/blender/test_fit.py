@@ -168,7 +168,7 @@ def test_cancel_leaves_the_character_exactly_as_before(small_scene, test_model_p
 
 def test_bad_inputs_raise_typed_errors_and_change_nothing(small_scene, test_model_path, tmp_path):
     rig = api.create_human(bpy.context, model=test_model_path)
-    photo, mask, kp = _files(small_scene)
+    photo, _mask, kp = _files(small_scene)
     other = tmp_path / "other_mask.png"
     images.write_png(other, np.ones((20, 30, 3), dtype=np.float32))
     broken = tmp_path / "broken.json"
@@ -191,7 +191,7 @@ def test_bad_inputs_raise_typed_errors_and_change_nothing(small_scene, test_mode
             api.fit_image(rig, **kwargs)
         assert _state() == before
     if not detect.detector_available():
-        with pytest.raises(errors.DetectorUnavailableError, match="mediapipe==0.10.21"):
+        with pytest.raises(errors.DetectorUnavailableError, match=r"mediapipe==0\.10\.21"):
             api.fit_image(rig, photo)
     assert not rig.atlas.fit.has_fit
     # the operator reports instead of raising

@@ -130,7 +130,7 @@ def test_camera_projection_formula():
     u = 320 + 600 * pc[:, 0] / -pc[:, 2]
     v = 240 - 600 * pc[:, 1] / -pc[:, 2]
     np.testing.assert_allclose(cam.project(p), np.column_stack([u, v]))
-    uv, d, _ = cam.project_jacobian(p)
+    _uv, d, _ = cam.project_jacobian(p)
     h = 1e-6
     for c in range(3):
         e = np.zeros(3)
@@ -263,6 +263,6 @@ def test_silhouette_helpers():
     # normals point outwards
     c = np.array([25.0, 20.0])
     assert ((o.points - c) * o.normals).sum(axis=1).min() > 0
-    i, d = nearest(np.array([[15.0, 20.0], [100.0, 20.0]]), o.points)
+    _i, d = nearest(np.array([[15.0, 20.0], [100.0, 20.0]]), o.points)
     assert d[0] < 0.6 and d[1] > 60
     assert iou(m, m) == 1.0 and iou(m, ~m) == 0.0
