@@ -26,6 +26,7 @@ from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
+from .core.fitting import FitSettings
 from .core.measure import Measurements, measure
 from .drivers.correctives import bake, evaluator
 from .fit import job as fit_job
@@ -323,6 +324,8 @@ def iter_fit_image(
         model, path = _resolve(None)
         model_arg = path or None
     job = fit_job.prepare(fit_job.FitRequest(image, mask, keypoints, focal_px), start)
+    if settings is None:
+        settings = FitSettings.for_photos()
     job = yield from fit_job.iter_fit_image(model, job, settings)
     if rig is None:
         rig = create_human(scene, model=model_arg, params=job.result.params, name=name)
@@ -347,6 +350,7 @@ def fit_image(
     image, mask, keypoints : file paths (mask and keypoints optional; without keypoints the optional
         MediaPipe detector runs and its mask is used when no mask is given)
     focal_px : focal length in pixels (None = estimate); see ``core.fitting.focal_mm_to_px``
+    settings : ``core.fitting.FitSettings`` (default: ``FitSettings.for_photos()``, tolerant of clothing)
     progress : optional callable receiving each ``FitProgress``
 
     On success the character carries the fitted shape, skeleton latents, pose and global transform

@@ -85,6 +85,16 @@ class FitSettings:
     use_mask: bool = True
     correctives: bool = True
 
+    @classmethod
+    def for_photos(cls, **overrides) -> FitSettings:
+        """Settings for real photos: clothing and hair make the person mask larger than the body,
+        so a model inside the mask costs less than one outside it, the target-to-model pull is
+        weaker and the surface-shape prior stronger (the add-on's default; the synthetic benchmark
+        uses the plain defaults, its masks are the body's own)."""
+        base = {"inside_weight": 0.3, "reverse_weight": 0.2, "shape_prior": 0.6}
+        base.update(overrides)
+        return cls(**base)
+
 
 @dataclass
 class FitInputs:
