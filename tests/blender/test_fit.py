@@ -274,3 +274,16 @@ def test_headless_fit_image(small_scene, test_model_path, tmp_path):
     np.testing.assert_allclose(np.array(scene.camera.matrix_world), M, atol=1e-5)
     got = Camera(f, W, H, np.array(scene.camera.matrix_world))
     np.testing.assert_allclose(got.project(X), uv, atol=1e-3)
+
+
+@pytest.mark.parametrize("name", ["astronaut.png", "camera.png"])
+def test_real_photo_with_frozen_detector_keypoints(name):
+    """A real (public-domain / CC0) photo with the MediaPipe landmarks frozen as a fixture (no
+    mediapipe needed): a partly visible person, keypoints only, focal estimated."""
+    photo = ROOT / "tools" / "fit_photos" / name
+    kp = ROOT / "tests" / "data" / "fit" / f"{name.split('.')[0]}.blazepose33.json"
+    res = api.fit_image(None, str(photo), keypoints=str(kp))
+    assert res.mask_iou is None and res.focal_estimated
+    assert res.keypoint_error_px < 20.0  # on a 512² photo with a hand-held detector's landmarks
+    out = load_model().forward(res.params)
+    assert np.isfinite(out.vertices).all() and abs(out.vertices[:, 2].min()) < 1e-3

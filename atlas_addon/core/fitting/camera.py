@@ -73,11 +73,20 @@ class Camera:
     def focal_mm(self) -> float:
         return focal_px_to_mm(self.focal_px, self.width, self.height)
 
+    def _inverse(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) of ``inv(matrix_world)`` (general 4×4 inverse: a user's camera may carry scale)."""
+        cached = getattr(self, "_inv_cache", None)
+        if cached is None or not np.array_equal(cached[0], self.matrix_world):
+            inv = np.linalg.inv(self.matrix_world)
+            cached = (self.matrix_world.copy(), inv[:3, :3].copy(), inv[:3, 3].copy())
+            self._inv_cache = cached
+        return cached[1], cached[2]
+
     def to_camera(self, points: np.ndarray) -> np.ndarray:
-        """World points (N, 3) -> camera-local (N, 3) (``inv(matrix_world) · p``; rigid camera)."""
-        inv = np.linalg.inv(self.matrix_world)
+        """World points (N, 3) -> camera-local (N, 3) (``inv(matrix_world) · p``)."""
+        rc, tc = self._inverse()
         p = np.asarray(points, dtype=np.float64)
-        return p @ inv[:3, :3].T + inv[:3, 3]
+        return p @ rc.T + tc
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """World points (N, 3) -> pixels (N, 2), origin top-left, v down."""
@@ -93,9 +102,8 @@ class Camera:
 
     def project_jacobian(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(pixels (N, 2), d pixel / d world point (N, 2, 3), d pixel / d log f (N, 2))."""
-        inv = np.linalg.inv(self.matrix_world)
-        rc = inv[:3, :3]
-        pc = np.asarray(points, dtype=np.float64) @ rc.T + inv[:3, 3]
+        rc, tc = self._inverse()
+        pc = np.asarray(points, dtype=np.float64) @ rc.T + tc
         x, y, z = pc[:, 0], pc[:, 1], pc[:, 2]
         z = np.where(np.abs(z) < 1e-9, -1e-9, z)
         f = self.focal_px

@@ -35,6 +35,7 @@ import numpy as np
 from ..errors import FitMaskError, FocalLengthError
 from ..params import Params
 from ..rotation import euler_xyz_to_matrix, matrix_to_euler_xyz
+from .blas import single_threaded_blas
 from .camera import Camera, default_camera_matrix, focal_mm_to_px
 from .keypoint_maps import TORSO, Keypoints2D, model_points, validate_keypoints
 from .points import BodyPoints, evaluate_body
@@ -722,8 +723,20 @@ def iter_fit(
     Input errors (typed :class:`~atlas_addon.core.errors.FitError` subclasses) are raised when the
     generator is created... on the first ``next()``; nothing is ever written anywhere by the solver.
     """
-    fitter = _Fitter(model, inputs, settings or FitSettings(), render)
-    return (yield from fitter.run())
+    with single_threaded_blas():
+        fitter = _Fitter(model, inputs, settings or FitSettings(), render)
+        gen = fitter.run()
+    while True:  # BLAS is single-threaded during each step only, restored while the caller runs
+        with single_threaded_blas():
+            try:
+                step = next(gen)
+            except StopIteration as stop:
+                return stop.value
+        try:
+            yield step
+        except GeneratorExit:
+            gen.close()
+            raise
 
 
 def fit(
