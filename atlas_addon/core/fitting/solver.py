@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import FitMaskError, FocalLengthError
 from ..params import Params
-from ..rotation import euler_xyz_to_matrix, matrix_to_euler_xyz
+from ..rotation import axis_angle_to_matrix, euler_xyz_to_matrix, matrix_to_euler_xyz
 from .blas import single_threaded_blas
 from .camera import Camera, default_camera_matrix, focal_mm_to_px
 from .keypoint_maps import TORSO, Keypoints2D, model_points, validate_keypoints
@@ -69,6 +69,9 @@ class FitSettings:
     pose_prior: tuple[float, ...] = (3.0, 1.0, 1.0)  # annealed L2 pose-prior weights
     pose_iterations: tuple[int, ...] = (12, 12, 20)
     focal_search_iterations: tuple[int, ...] = (8, 8)
+    pose_prior_asymmetry: float = 1.0  # 0 = symmetric σ = half the range; 1 = σ± = the limit on that side
+    limb_flips: bool = True  # try the depth-flipped alternative of each upper limb after stage 2
+    flip_iterations: int = 10
     skeleton_prior: float = 0.25
     limit_weight: float = 30.0
     robust_sigma: float = 8.0  # Geman–McClure scale, % of the person's height
@@ -287,7 +290,13 @@ class _Fitter:
         else:
             self.lim_lo = np.full(3 * pj.size, -np.pi)
             self.lim_hi = np.full(3 * pj.size, np.pi)
-        self.pose_sigma = np.clip(0.5 * (self.lim_hi - self.lim_lo), 0.05, 1.5)
+        # asymmetric range-scaled pose prior: a joint that bends far one way (hip flexion) and little
+        # the other (extension) is cheap to bend that way and dear the other; this is what tells a
+        # leg swung forward from one swung back when the view cannot (monocular depth flips)
+        a = self.cfg.pose_prior_asymmetry
+        sym = 0.5 * (self.lim_hi - self.lim_lo)
+        self.sigma_pos = np.clip((1 - a) * sym + a * np.maximum(self.lim_hi, 0.0), 0.05, 2.5)
+        self.sigma_neg = np.clip((1 - a) * sym + a * np.maximum(-self.lim_lo, 0.0), 0.05, 2.5)
         self._prior_setup()
         self.renders = 0
         self.history: list[dict[str, Any]] = []
@@ -349,9 +358,11 @@ class _Fitter:
         if "pose" in layout.slices:
             s = layout.slices["pose"]
             th = p.pose[self.pose_joints].reshape(-1)
-            r = pose_w * (th - pose_ref) / self.pose_sigma
+            d = th - pose_ref
+            sig = np.where(d >= 0, self.sigma_pos, self.sigma_neg)
+            r = pose_w * d / sig
             J = np.zeros((r.size, n))
-            J[np.arange(r.size), np.arange(s.start, s.stop)] = pose_w / self.pose_sigma
+            J[np.arange(r.size), np.arange(s.start, s.stop)] = pose_w / sig
             rs.append(r)
             js.append(J)
             over = np.maximum(th - self.lim_hi, 0.0) + np.minimum(th - self.lim_lo, 0.0)
@@ -512,6 +523,47 @@ class _Fitter:
             p, cost = yield from self.run_lm(p, layout, objective, iters)
             if not self.cfg.shape_from_keypoints:
                 p.shape = self.shape_mean(p.skeleton)
+                cost = objective(p, None)[0]
+        if self.cfg.limb_flips and len(iterations) == len(self.cfg.pose_iterations):
+            p, cost = yield from self._flip_limbs(p, cam, layout, objective, cost)
+        return p, cost
+
+    _LIMBS = (("hip_l", "knee_l"), ("hip_r", "knee_r"), ("shoulder_l", "elbow_l"), ("shoulder_r", "elbow_r"))
+
+    def _flip_limbs(self, p: Params, cam: Camera, layout: _Layout, objective, cost: float):
+        """Try each limb swung to the other side of its depth ambiguity (the bone's direction with
+        its component along the viewing ray negated), refine briefly, keep what lowers the cost.
+        A single photo cannot tell such flips apart; the asymmetric pose prior usually can."""
+        m = self.model
+        for a, b in self._LIMBS:
+            if a not in m.joint_names or b not in m.joint_names:
+                continue
+            ja, jb = m.joint_index(a), m.joint_index(b)
+            if ja not in self.pose_joints:
+                continue
+            st = m.skeleton(p)
+            ta, tb = st.translations[ja], st.translations[jb]
+            d = tb - ta
+            ray = ta - cam.location
+            ray /= np.linalg.norm(ray)
+            d2 = d - 2.0 * (d @ ray) * ray
+            if np.linalg.norm(np.cross(d, d2)) < 1e-4 * (d @ d):  # the bone is across the ray: no flip
+                continue
+            u, v = d / np.linalg.norm(d), d2 / np.linalg.norm(d2)
+            axis = np.cross(u, v)
+            ang = math.atan2(np.linalg.norm(axis), float(u @ v))
+            rdelta = axis_angle_to_matrix(axis / np.linalg.norm(axis), ang)
+            pr = st.rotations[m.joint_parents[ja]] @ m.prerotation_matrices[ja]
+            wj = st.rotations[ja]
+            q = p.copy()
+            q.pose[ja] = matrix_to_euler_xyz(pr.T @ rdelta @ wj)
+            q, c = yield from self.run_lm(q, layout, objective, self.cfg.flip_iterations)
+            if not self.cfg.shape_from_keypoints:
+                q.shape = self.shape_mean(q.skeleton)
+                c = objective(q, None)[0]
+            self.history.append({"stage": "flip", "limb": a, "cost": c, "kept": c < cost})
+            if c < cost:
+                p, cost = q, c
         return p, cost
 
     # -------------------------------------------------------------- stage 3: silhouette
