@@ -166,7 +166,3 @@ class DetectorUnavailableError(FitError):
 
 class DetectionFailedError(FitError):
     """The detector found no person in the photo."""
-
-
-class FitCancelledError(FitError):
-    """The fit was cancelled (Esc); nothing was changed."""

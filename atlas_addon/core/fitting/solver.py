@@ -70,6 +70,9 @@ class FitSettings:
     pose_iterations: tuple[int, ...] = (12, 12, 20)
     focal_search_iterations: tuple[int, ...] = (8, 8)
     pose_prior_asymmetry: float = 1.0  # 0 = symmetric σ = half the range; 1 = σ± = the limit on that side
+    adaptive_priors: bool = True  # scale the priors with the keypoint residual (noisy detectors)
+    noise_reference: float = 0.15  # residual RMS (% of height) up to which keypoints count as exact
+    max_prior_scale: float = 4.0
     limb_flips: bool = True  # try the depth-flipped alternative of each upper limb after stage 2
     flip_iterations: int = 10
     skeleton_prior: float = 0.25
@@ -352,7 +355,15 @@ class _Fitter:
         Jm = np.einsum("nij,njp->nip", dp, J3) * (self.kscale * sw)[:, None, None]
         return total, r, Jm.reshape(-1, layout.size)
 
-    def _priors(self, p: Params, layout: _Layout, pose_ref: np.ndarray, pose_w: float, joint_prior: bool):
+    def _priors(
+        self,
+        p: Params,
+        layout: _Layout,
+        pose_ref: np.ndarray,
+        pose_w: float,
+        joint_prior: bool,
+        skel_scale: float = 1.0,
+    ):
         rs, js = [], []
         n = layout.size
         if "pose" in layout.slices:
@@ -375,7 +386,10 @@ class _Fitter:
         if joint_prior and "skel" in layout.slices and "shape" in layout.slices:
             z = np.concatenate([p.skeleton, p.shape]) - self.mu_joint
             lam = np.concatenate(
-                [np.full(self.model.num_skeleton, self.cfg.skeleton_prior), np.full(self.model.num_shape, 1.0)]
+                [
+                    np.full(self.model.num_skeleton, skel_scale * self.cfg.skeleton_prior),
+                    np.full(self.model.num_shape, 1.0),
+                ]
             )
             W = self.w_joint * lam[:, None]
             rs.append(W @ z)
@@ -387,7 +401,7 @@ class _Fitter:
         else:
             if "skel" in layout.slices:
                 s = layout.slices["skel"]
-                W = self.cfg.skeleton_prior * self.wk
+                W = skel_scale * self.cfg.skeleton_prior * self.wk
                 rs.append(W @ (p.skeleton - self.mu_k))
                 J = np.zeros((W.shape[0], n))
                 J[:, s] = W
@@ -501,7 +515,7 @@ class _Fitter:
         return out[: max(1, self.cfg.hypotheses)]
 
     # -------------------------------------------------------------- stage 2: skeleton + pose
-    def _skeleton_stage(self, p: Params, cam: Camera, iterations: tuple[int, ...]):
+    def _skeleton_stage(self, p: Params, cam: Camera, iterations: tuple[int, ...], prior_scale: float = 1.0):
         blocks = ("grot", "gtrans", "pose", "skel")
         if self.cfg.shape_from_keypoints:
             blocks = (*blocks, "shape")
@@ -510,12 +524,14 @@ class _Fitter:
         pose_ref = np.zeros(3 * self.pose_joints.size)
         cost = math.inf
         for k, iters in enumerate(iterations):
-            pw = self.cfg.pose_prior[min(k, len(self.cfg.pose_prior) - 1)]
+            pw = prior_scale * self.cfg.pose_prior[min(k, len(self.cfg.pose_prior) - 1)]
 
             def objective(q, lay, pw=pw):
                 body = evaluate_body(self.model, q, correctives=self.cfg.correctives)
                 c1, r1, j1 = self._keypoints(body, cam, lay, sel)
-                c2, r2, j2 = self._priors(q, lay or layout, pose_ref, pw, self.cfg.shape_from_keypoints)
+                c2, r2, j2 = self._priors(
+                    q, lay or layout, pose_ref, pw, self.cfg.shape_from_keypoints, skel_scale=prior_scale
+                )
                 if lay is None:
                     return c1 + c2, None, None
                 return c1 + c2, np.concatenate([r1, r2]), np.vstack([j1, j2])
@@ -694,6 +710,14 @@ class _Fitter:
             self.history.append({"stage": "skeleton", "start": k, "cost": cost})
             found.append((cost, k, p))
         cost, _, p = min(found, key=lambda c: c[0])
+        scale = self._noise_prior_scale(p, cam)
+        if scale > 1.0:
+            # noisy keypoints: fit them less closely (the discrepancy principle): the residual level
+            # tells the noise, the priors grow with it; re-run the annealing from this solution
+            gen = self._skeleton_stage(p, cam, cfg.pose_iterations[1:], prior_scale=scale)
+            msg = f"skeleton and pose (noise-adapted priors ×{scale:.1f})"
+            p, cost = yield from self._drive(gen, lambda m=msg: tick("skeleton", w_cam, w_skel, n_exp, m))
+            self.history.append({"stage": "skeleton", "prior_scale": scale, "cost": cost})
         times["skeleton"] = time.perf_counter() - t1
         # stage 3
         mask_iou = None
@@ -736,6 +760,19 @@ class _Fitter:
             notes=self.notes,
             history=self.history,
         )
+
+    def _noise_prior_scale(self, p: Params, cam: Camera) -> float:
+        """Prior scale from the keypoint residual (RMS, % of the person's height) relative to
+        ``noise_reference``: 1 for near-exact keypoints, up to ``max_prior_scale``."""
+        if not self.cfg.adaptive_priors:
+            return 1.0
+        body = evaluate_body(self.model, p, correctives=self.cfg.correctives)
+        vis = self.w > 0
+        e = (cam.project(self.kp_points.positions(body))[vis] - self.target[vis]) * self.kscale
+        w = self.w[vis]
+        rms = float(np.sqrt((w * (e * e).sum(axis=1)).sum() / max(w.sum(), 1e-9) / 2.0))
+        self.history.append({"stage": "noise", "residual_rms_pct": rms})
+        return float(np.clip(rms / self.cfg.noise_reference, 1.0, self.cfg.max_prior_scale))
 
     @staticmethod
     def _drive(gen, make_progress):
