@@ -53,7 +53,7 @@ def draw_overlay(
         for _ in range(thick - 1):
             edge = edge | np.roll(edge, 1, 0) | np.roll(edge, 1, 1)
         img[edge] = np.array([0.1, 1.0, 0.2])
-    vis = np.asarray(target_visible, dtype=bool)
+    vis = np.asarray(target_visible, dtype=bool) & np.isfinite(fitted_xy).all(axis=1)
     for i in np.nonzero(vis)[0]:
         _line(img, target_xy[i], fitted_xy[i], np.array([1.0, 0.9, 0.1]))
     for i in np.nonzero(vis)[0]:

@@ -130,7 +130,7 @@ class FitResult:
     keypoint_error_px: float
     mask_iou: float | None
     seconds: float
-    projected_keypoints: np.ndarray  # (N, 2) fitted keypoints in the photo
+    projected_keypoints: np.ndarray  # (N, 2) fitted keypoints in the photo (NaN: no model point)
     target: Keypoints2D
     focal_estimated: bool
     renders: int = 0
@@ -742,6 +742,7 @@ class _Fitter:
         p, cam = self._reframe(p, cam)
         body = evaluate_body(self.model, p, correctives=cfg.correctives)
         uv = cam.project(self.kp_points.positions(body))
+        uv[self.kp_weight <= 0] = np.nan  # keypoints this model has no point for
         vis = self.w > 0
         err = float(np.linalg.norm(uv[vis] - self.target[vis], axis=1).mean())
         seconds = time.perf_counter() - t0
@@ -768,7 +769,7 @@ class _Fitter:
             return 1.0
         body = evaluate_body(self.model, p, correctives=self.cfg.correctives)
         vis = self.w > 0
-        e = (cam.project(self.kp_points.positions(body))[vis] - self.target[vis]) * self.kscale
+        e = (cam.project(self.kp_points.positions(body)[vis]) - self.target[vis]) * self.kscale
         w = self.w[vis]
         rms = float(np.sqrt((w * (e * e).sum(axis=1)).sum() / max(w.sum(), 1e-9) / 2.0))
         self.history.append({"stage": "noise", "residual_rms_pct": rms})
