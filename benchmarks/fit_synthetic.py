@@ -1,6 +1,6 @@
 """Single-image fitting on synthetic scenes with known answers (bpy module: Blender renders the masks).
 
-    python benchmarks/fit_synthetic.py [--scenes 10] [--size 512] [--variants main,noise3,kponly,joint,focal]
+    python benchmarks/fit_synthetic.py [--scenes 10] [--size 512] [--variants main,noise3,kponly,joint,joint3,focal]
 
 Each scene: an identity ``Model.sample_params(seed)``, a random plausible pose, a random camera
 (35–85 mm, azimuth all round, elevation ±15°), the ground-truth mask rendered by Blender (Workbench,
@@ -12,6 +12,7 @@ Variants (same scenes):
 * ``noise3``: keypoints with σ = 3 px Gaussian noise, + mask;
 * ``kponly``: keypoints only (no mask): the surface shape is the prior's conditional mean;
 * ``joint``: everything (β^k, β^s, pose) jointly from keypoints (the SMPLify-X-style ablation);
+* ``joint3``: the same from the σ = 3 px keypoints (compare with ``noise3``);
 * ``focal``: like ``main`` but the focal length is estimated over the grid.
 
 Prints per scene (main) and per variant: PA-MPJPE over all joints (mm, Procrustes with scale),
@@ -34,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-VARIANTS = ("main", "noise3", "kponly", "joint", "focal")
+VARIANTS = ("main", "noise3", "kponly", "joint", "joint3", "focal")
 
 
 def _peak_mb() -> float:
@@ -72,15 +73,15 @@ def main(argv=None) -> int:
             gt_mask = render(sc.vertices, sc.camera) >= 0
             for var in variants:
                 kp = sc.keypoints
-                if var == "noise3":
+                if var in ("noise3", "joint3"):
                     rng = np.random.default_rng(seed + 7)
                     kp = Keypoints2D(kp.format, kp.xy + rng.normal(0, 3.0, kp.xy.shape), kp.confidence)
-                settings = FitSettings(shape_from_keypoints=(var == "joint"))
+                settings = FitSettings(shape_from_keypoints=var in ("joint", "joint3"))
                 inputs = FitInputs(
                     kp,
                     S,
                     S,
-                    mask=None if var in ("kponly", "joint") else gt_mask,
+                    mask=None if var in ("kponly", "joint", "joint3") else gt_mask,
                     focal_px=None if var == "focal" else sc.camera.focal_px,
                 )
                 t, c = time.perf_counter(), time.process_time()
