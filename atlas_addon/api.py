@@ -22,15 +22,20 @@ import bpy
 import numpy as np
 
 from . import character
+from .anim import bvh as anim_bvh
+from .anim import sequence as anim_sequence
 from .bridge import armature_io, mesh_io
-from .core import Model, Params, default_model_path
-from .core import rigplan as rp
+from .core import Model, Params, default_model_path, posing
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.fitting import FitSettings
+from .core.kinds import CorrectiveTarget, Role
 from .core.measure import Measurements, measure
+from .core.sequence import ParamsSequence
+from .drivers import duplicates
 from .drivers.correctives import bake, evaluator
+from .drivers.correctives import sink as corrective_sink
 from .fit import job as fit_job
-from .rig import builder
+from .rig import builder, repair
 
 __all__ = [
     "AtlasError",
@@ -46,16 +51,23 @@ __all__ = [
     "find_characters",
     "fit_image",
     "get_params",
+    "import_bvh",
     "iter_fit_image",
+    "load_params_sequence",
     "measurements",
     "model_of",
     "pose_preset",
     "presets",
+    "problems",
     "randomize",
     "rebuild_drivers",
+    "remove_character",
+    "remove_orphans",
+    "repair_character",
     "repair_correctives",
     "reset_params",
     "sample",
+    "save_params_sequence",
     "set_correctives_enabled",
     "set_params",
     "use_fit_camera",
@@ -94,9 +106,12 @@ def _resolve(model) -> tuple[Model, str]:
 
 
 def _rig(obj):
+    """The character of ``obj``. A linked duplicate (Alt+D) is made a character of its own first
+    (the UI does it from a timer; scripts get it here, before anything reads or writes it)."""
     rig = character.rig_of(obj)
     if rig is None:
         raise AtlasError(f"'{getattr(obj, 'name', obj)}' is not an ATLAS character")
+    duplicates.make_independent(rig)
     return rig
 
 
@@ -168,26 +183,12 @@ def set_params(armature, params: Params | dict, pose: bool = True, transform: bo
     character.set_params(rig, p, model, pose=pose, transform=transform)
 
 
-def reset_params(armature, groups=("shape", "expression", "skeleton", "attributes", "pose")) -> None:
-    rig = _rig(armature)
-    p = character.get_params(rig)
-    for g in groups:
-        if g == "shape":
-            p.shape[:] = 0
-        elif g == "expression":
-            p.expression[:] = 0
-        elif g == "skeleton":
-            p.skeleton[:] = 0
-        elif g == "attributes":
-            p.skeletal_attributes[:] = 0
-        elif g == "pose":
-            p.pose[:] = 0
-        elif g == "transform":
-            p.global_rotation[:] = 0
-            p.global_translation[:] = 0
-        else:
-            raise ValueError(f"unknown parameter group {g!r}")
-    character.set_params(rig, p)
+def reset_params(
+    armature, groups=("shape", "expression", "skeleton", "attributes", "pose"), subgroup: str = ""
+) -> None:
+    """Zero parameter groups (shape, expression, skeleton, attributes, pose, transform); ``subgroup``
+    limits expression/attributes to one UI group. Unknown groups raise :class:`ParamsError`."""
+    character.reset_params(_rig(armature), groups, subgroup)
 
 
 def evaluated_vertices(armature, depsgraph=None, world: bool = True) -> np.ndarray:
@@ -257,7 +258,7 @@ def pose_preset(armature, kind: str = "T_POSE") -> np.ndarray:
     """Pose (J, 3) of a preset (REST, A_POSE, T_POSE, DEMO) for the character's current skeleton (not applied)."""
     rig = _rig(armature)
     model = character.model_for(rig)
-    return rp.pose_preset(model, character.get_params(rig, model), kind)
+    return posing.pose_preset(model, character.get_params(rig, model), kind)
 
 
 def measurements(armature) -> Measurements:
@@ -303,6 +304,118 @@ def repair_correctives(armature) -> bool:
 
 def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
+
+
+# ------------------------------------------------------------------ animation in (docs/animation.md)
+def import_bvh(
+    armature,
+    path,
+    mapping=None,
+    frame_start: int = 1,
+    scale_root: bool = True,
+    *,
+    frames: tuple[int, int] | None = None,
+    rate: str = "RESAMPLE",
+    axes: str = "AUTO",
+    unit: float | None = None,
+    extend_scene: bool = True,
+    bake: bool = True,
+    verbose: bool = False,
+) -> anim_bvh.BvhImportResult:
+    """Retarget a BVH file onto a character as a new action, then bake its pose correctives.
+
+    mapping : None (the best built-in map), "atlas", "cmu", "mixamo", a JSON map file, a dict or a JointMap
+    frame_start : scene frame of the first imported frame
+    scale_root : scale root motion by the leg-length ratio (else only convert units)
+    frames : (first, last) BVH frames (1-based, inclusive); rate : "RESAMPLE" | "FRAMES" | "SET_SCENE"
+    axes : "AUTO" | "Y" (Y up, facing +Z) | "Z" (Z up, facing −Y); unit : metres per BVH unit
+    bake : bake the live pose correctives over the imported range (models with correctives)
+
+    Returns the import report (mapped / unmapped joints, frame range, root scaling, warnings). On any
+    error the character is left as it was.
+    """
+    rig = _rig(armature)
+    opts = anim_bvh.BvhImportOptions(
+        mapping=mapping,
+        frame_start=int(frame_start),
+        scale_root=bool(scale_root),
+        source_frames=frames,
+        rate=rate,
+        axes=axes,
+        unit=unit,
+        extend_scene=extend_scene,
+    )
+    result = anim_bvh.import_bvh(rig, path, opts, verbose=verbose)
+    if bake and rig.atlas.has_correctives:
+        try:
+            result.baked_keys = bake_correctives(rig, result.frame_start, result.frame_end, verbose=verbose).keys
+        except Exception:
+            result.undo()
+            raise
+    return result
+
+
+def load_params_sequence(
+    armature,
+    path,
+    identity: bool = True,
+    allow_other_model: bool = False,
+    frame_start: int | None = None,
+    set_scene_rate: bool = False,
+) -> anim_sequence.SequenceLoadResult:
+    """Key an ATLAS parameter sequence (.npz / .json, docs/animation.md) onto a character as a new
+    action. ``identity=False`` keeps the character's own shape/skeleton/attributes."""
+    return anim_sequence.load_params_sequence(
+        _rig(armature), path, identity, allow_other_model, frame_start, set_scene_rate
+    )
+
+
+def save_params_sequence(armature, path, frame_start: int, frame_end: int, identity: bool = True) -> ParamsSequence:
+    """Write the character's parameters at every frame of ``frame_start..frame_end`` to a sequence
+    file (.npz or .json by suffix); returns the sequence written."""
+    return anim_sequence.save_params_sequence(_rig(armature), path, int(frame_start), int(frame_end), identity)
+
+
+# ------------------------------------------------------------------ health and clean-up
+def problems(armature) -> list[str]:
+    """What is broken on a character ([] when whole); the handlers report each problem once."""
+    rig = _rig(armature)
+    out = character.problems(rig, character.model_for(rig))
+    body = character.body_of(rig)
+    if body is not None and rig.atlas.has_correctives and rig.atlas.corrective_target == CorrectiveTarget.NODES:
+        helper = corrective_sink.helper_problem(rig, body)
+        if helper is not None and helper != "foreign":
+            out.append(helper)
+    return out
+
+
+def repair_character(armature) -> list[str]:
+    """Rebuild what is missing or wrong (body pointer, Armature modifier, shape keys and drivers,
+    corrective helper); returns what was repaired. Raises AtlasModelError for what needs a new character."""
+    return repair.repair_character(_rig(armature))
+
+
+def remove_character(armature) -> int:
+    """Delete a character: its armature, body, corrective helper and their data (other objects
+    parented to it are kept). Returns the number of datablocks removed."""
+    rig = _rig(armature)
+    objs = [rig, *[c for c in rig.children if c.atlas.role in (Role.BODY, Role.HELPER)]]
+    data = [o.data for o in objs if o.data is not None]
+    n = 0
+    for o in objs:
+        bpy.data.objects.remove(o)
+        n += 1
+    for d in data:
+        if d.users == 0:
+            getattr(bpy.data, "armatures" if isinstance(d, bpy.types.Armature) else "meshes").remove(d)
+            n += 1
+    return n + remove_orphans()
+
+
+def remove_orphans() -> int:
+    """Remove what deleted characters left behind (hidden corrective helpers, their meshes, unused
+    body meshes). The UI does it after deletions and every file load does it; scripts call this."""
+    return corrective_sink.remove_orphans()
 
 
 # ------------------------------------------------------------------ single-image fitting (issue 12)

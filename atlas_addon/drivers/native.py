@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import bpy
 
-from ..core.driverplan import DriverPlan, DriverSpec
+from ..core import rigplan as rp
+from ..core.driverplan import DriverPlan, DriverSpec, plan_drivers
+from ..core.kinds import DriverOwner, VariableSource
 from ..log import get_logger
 
 log = get_logger(__name__)
 
-__all__ = ["apply_plan", "iter_character_drivers", "make_driver", "remove_drivers"]
+__all__ = ["apply_plan", "install", "iter_character_drivers", "make_driver", "remove_drivers"]
 
 
 def make_driver(
@@ -55,10 +57,10 @@ def make_driver(
     return fc
 
 
-def _owner(spec_owner: str, rig, key):
-    if spec_owner == "RIG":
+def _owner(spec_owner: DriverOwner, rig, key):
+    if spec_owner == DriverOwner.RIG:
         return rig
-    if spec_owner in ("KEY", "KEY_DATA"):
+    if spec_owner in (DriverOwner.KEY, DriverOwner.KEY_DATA):
         return key
     raise ValueError(spec_owner)
 
@@ -76,7 +78,7 @@ def apply_plan(plan: DriverPlan, rig: bpy.types.Object, key: bpy.types.Key | Non
         cur = key.get(prop)
         if cur is None or len(cur) != size:
             key[prop] = [0.0] * size
-    sources = {"RIG": ("OBJECT", rig), "KEY_DATA": ("KEY", key)}
+    sources = {VariableSource.RIG: ("OBJECT", rig), VariableSource.KEY_DATA: ("KEY", key)}  # (id_type, id)
     out = []
     for spec in plan.drivers:
         owner = _owner(spec.owner, rig, key)
@@ -98,6 +100,14 @@ def remove_drivers(rig: bpy.types.Object, key: bpy.types.Key | None, plan: Drive
                 owner.animation_data.drivers.remove(fc)
                 n += 1
     return n
+
+
+def install(rig: bpy.types.Object, model, key: bpy.types.Key | None) -> int:
+    """Remove every driver of a character and create its planned ones from ``model`` (the shape-key
+    names are deterministic from the model, so the plan matches the body). Returns the driver count."""
+    plan = plan_drivers(model, rp.plan_mesh(model))
+    remove_drivers(rig, key)
+    return len(apply_plan(plan, rig, key))
 
 
 def iter_character_drivers(rig: bpy.types.Object, key: bpy.types.Key | None):

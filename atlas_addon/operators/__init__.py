@@ -1,10 +1,11 @@
 """Operators (``atlas.*``)."""
 
-from . import character_ops, corrective_ops, fit_ops
+from . import anim_ops, character_ops, corrective_ops, fit_ops
 
 OPERATOR_CLASSES = (
     *character_ops.OPERATOR_CLASSES,
     *corrective_ops.OPERATOR_CLASSES,
+    *anim_ops.OPERATOR_CLASSES,
     *fit_ops.OPERATOR_CLASSES,  # single-image fitting (issue 12)
 )
 

@@ -4,11 +4,13 @@ hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_
 
 import bpy
 
-from .. import character
+from .. import character, preferences
 from ..bridge import armature_io
 from ..core import Params
-from ..core import rigplan as rp
+from ..core.kinds import CorrectiveTarget
 from ..core.measure import measure
+from ..core.naming import expression_group
+from ..drivers.correctives import sink as corrective_sink
 from ..log import get_logger, log_once
 
 log = get_logger(__name__)
@@ -16,13 +18,7 @@ log = get_logger(__name__)
 DEFAULT_SHAPE_SLIDERS = 10
 
 
-def clear_caches() -> None:
-    pass  # measurement caches live in core.measure (keyed by model); nothing per object here
-
-
 def _prefs():
-    from .. import preferences
-
     return preferences.get_preferences()
 
 
@@ -74,6 +70,18 @@ class ATLAS_PT_main(_AtlasPanel, bpy.types.Panel):
             box.label(text=msg[:120])
             box.prop(a, "model_path")
             return
+        problems = character.problems(rig, model)
+        body = character.body_of(rig)
+        if body is not None and a.has_correctives and a.corrective_target == CorrectiveTarget.NODES:
+            helper = corrective_sink.helper_problem(rig, body)
+            if helper is not None and helper != "foreign":
+                problems.append(helper)
+        if problems:
+            box = layout.box()
+            box.label(text="This character needs repair:", icon="ERROR")
+            for p in problems[:6]:
+                box.label(text=p[:120])
+            box.operator("atlas.repair_character", icon="TOOL_SETTINGS")
         if character.fingerprint_mismatch(rig, model):
             box = layout.box()
             box.label(text="Model file changed since this character was built", icon="ERROR")
@@ -201,7 +209,7 @@ class ATLAS_PT_face(_CharacterPanel, bpy.types.Panel):
         op.group = "EXPRESSION"
         by_group: dict[str, list] = {}
         for item in a.expression:
-            by_group.setdefault(rp.expression_group(item.name), []).append(item)
+            by_group.setdefault(expression_group(item.name), []).append(item)
         for ui in a.expression_groups_ui:
             items = by_group.get(ui.name, [])
             box = _group_box(layout, ui, ui.name, len(items), "EXPRESSION_GROUP")
@@ -279,6 +287,26 @@ class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
             sub.label(text="No pose correctives in this model")
 
 
+class ATLAS_PT_animation(_CharacterPanel, bpy.types.Panel):
+    bl_idname = "ATLAS_PT_animation"
+    bl_label = "Animation"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        rig = character.active_rig(context)
+        col = layout.column(align=True)
+        col.operator("atlas.import_bvh", text="Import BVH...", icon="IMPORT")
+        row = col.row(align=True)
+        row.operator("atlas.load_params_sequence", text="Load Sequence...", icon="FILE")
+        row.operator("atlas.save_params_sequence", text="Save Sequence...", icon="EXPORT")
+        ad = rig.animation_data
+        act = ad.action if ad is not None else None
+        if act is not None:
+            lo, hi = act.frame_range
+            layout.label(text=f"Action: {act.name} ({int(lo)}..{int(hi)})", icon="ACTION")
+
+
 # ---------------------------------------------------------------------- single-image fitting (issue 12)
 class ATLAS_PT_fit(_AtlasPanel, bpy.types.Panel):
     """Fit the active character (or a new one) to a photo; shows the last fit's figures."""
@@ -331,5 +359,6 @@ PANEL_CLASSES = (
     ATLAS_PT_face,
     ATLAS_PT_measurements,
     ATLAS_PT_pose,
+    ATLAS_PT_animation,
     ATLAS_PT_fit,  # single-image fitting (issue 12)
 )

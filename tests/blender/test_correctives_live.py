@@ -5,12 +5,12 @@ import bpy
 import numpy as np
 import pytest
 from atlas_bpy_helpers import random_params
+from mathutils import Matrix
 
-from atlas_addon import api, character
-from atlas_addon.core import Params
-from atlas_addon.core import rigplan as rp
+from atlas_addon import api, character, registration
+from atlas_addon.core import Params, naming
 from atlas_addon.core.posing import local_rotations
-from atlas_addon.core.rotation import matrix_to_euler_xyz
+from atlas_addon.core.rotation import ROTATION_MODES, channel_rotations, euler_xyz_to_matrix, matrix_to_euler_xyz
 from atlas_addon.drivers.correctives import bake, evaluator
 
 TOL = 1e-5
@@ -187,7 +187,7 @@ def test_survives_save_reload_and_cache_resets(corr_model_path, model, rng, tmp_
     np.testing.assert_allclose(
         api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
     )
-    evaluator.on_reset()  # what undo/redo/load do: the next update rebuilds and rewrites
+    registration.on_reset()  # what undo/redo/load do: the next update rebuilds and rewrites
     rig.pose.bones[4].rotation_euler.y -= 0.1
     _update()
     np.testing.assert_allclose(
@@ -293,11 +293,11 @@ def test_fast_nodes_sink_by_default_and_duplicates_repair(corr_model_path, model
     assert body.modifiers[0].name == corrective_sink.MODIFIER  # before the Armature modifier
     api.set_params(rig, random_params(model, rng))
     _update()
-    key_kb = body.data.shape_keys.key_blocks[rp.CORRECTIVE_KEY]
+    key_kb = body.data.shape_keys.key_blocks[naming.CORRECTIVE_KEY]
     a = np.empty(len(body.data.vertices) * 3, np.float32)
     key_kb.points.foreach_get("co", a)
     b = np.empty_like(a)
-    body.data.shape_keys.key_blocks[rp.BASIS_KEY].points.foreach_get("co", b)
+    body.data.shape_keys.key_blocks[naming.BASIS_KEY].points.foreach_get("co", b)
     assert np.all(a == b)  # the shape-key sink is idle
     # Shift+D: the copy must not show the original's correctives; it falls back, then repairs
     for o in bpy.context.view_layer.objects:
@@ -376,3 +376,112 @@ def test_undo_restores_pose_and_correctives(corr_model_path, model, rng):
     np.testing.assert_allclose(
         api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
     )
+
+
+def test_bake_uses_the_characters_own_scene_and_logs_progress(corr_model_path, model, rng, caplog):
+    rig = api.create_human(bpy.context, model=corr_model_path, name="Elsewhere")
+    home = bpy.context.scene
+    p = random_params(model, rng)
+    p.global_rotation[:] = 0
+    p.global_translation[:] = 0
+    for frame, q in ((1, Params()), (3, p)):
+        api.set_params(rig, q)
+        for pb in rig.pose.bones:
+            pb.keyframe_insert("rotation_euler", frame=frame)
+    home.frame_set(3)
+    live = api.evaluated_vertices(rig)
+    home.frame_set(2)
+    other = bpy.data.scenes.new("Other")  # the context's scene does not show the character
+    other.frame_set(7)
+    caplog.set_level("INFO", logger="atlas")
+    with bpy.context.temp_override(scene=other, view_layer=other.view_layers[0]):
+        assert bpy.context.scene == other
+        res = api.bake_correctives(rig, 1, 3, verbose=True)
+    assert res.frames == 3 and res.keys >= 1
+    assert other.frame_current == 7 and home.frame_current == 2  # both scenes keep their frame
+    assert any("baking correctives of 'Elsewhere': 100%" in r.getMessage() for r in caplog.records)
+    home.frame_set(3)
+    np.testing.assert_allclose(api.evaluated_vertices(rig), live, atol=TOL)
+
+
+def _blender_rotations(rig) -> np.ndarray:
+    """Blender's own local rotation of every pose bone (matrix_basis without its driven scale)."""
+    m = np.array([np.array(pb.matrix_basis)[:3, :3] for pb in rig.pose.bones])
+    return m / np.linalg.norm(m, axis=1, keepdims=True)
+
+
+def _channels(rig):
+    from atlas_addon.bridge import armature_io
+
+    return [pb.rotation_mode for pb in rig.pose.bones], *armature_io.read_rotation_channels(rig)
+
+
+@pytest.mark.parametrize("mode", ROTATION_MODES)
+def test_every_rotation_mode_gives_the_same_pose_and_correctives(corr_model_path, model, rng, mode):
+    """Parameter reading and the live correctives use one conversion (core.rotation.channel_rotations):
+    for every rotation mode they agree with Blender's own matrices and with Model.forward."""
+    rig = api.create_human(bpy.context, model=corr_model_path)
+    p = random_params(model, rng, pose_scale=0.5)
+    api.set_params(rig, p)
+    _update()
+    want_rot = euler_xyz_to_matrix(api.get_params(rig).pose)
+    want_offsets = api.corrective_offsets(rig).copy()
+    for pb in rig.pose.bones:  # the same rotations expressed in ``mode``
+        m = pb.matrix_basis.copy()
+        pb.rotation_mode = mode
+        pb.matrix_basis = m
+    g = rig.matrix_basis.copy()
+    rig.rotation_mode = mode
+    rig.matrix_basis = g
+    _update()
+    np.testing.assert_allclose(channel_rotations(*_channels(rig)), _blender_rotations(rig), atol=2e-6)
+    q = api.get_params(rig)
+    order = character.bone_order(rig, model)
+    np.testing.assert_allclose(euler_xyz_to_matrix(q.pose), want_rot, atol=2e-6)
+    np.testing.assert_allclose(
+        euler_xyz_to_matrix(q.global_rotation), euler_xyz_to_matrix(p.global_rotation), atol=2e-6
+    )
+    assert np.abs(_key_offsets(rig) - want_offsets).max() < 1e-5
+    np.testing.assert_allclose(api.evaluated_vertices(rig), model.forward(q, correctives=True).vertices, atol=TOL)
+    # animated in this mode: frame changes are predicted from the channels, and the prediction holds
+    path = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
+    other = random_params(model, rng, pose_scale=0.5).pose
+    for frame, pose in ((1, q.pose), (9, other)):
+        rot = euler_xyz_to_matrix(pose)
+        for k, pb in enumerate(rig.pose.bones):
+            basis = np.array(pb.matrix_basis)
+            basis[:3, :3] = rot[order[k]] * np.linalg.norm(basis[:3, :3], axis=0)  # keep the driven scale
+            pb.matrix_basis = Matrix(basis.tolist())
+            pb.keyframe_insert(path, frame=frame)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    before = dict(evaluator.stats(rig))
+    for f in (3, 6):
+        scene.frame_set(f)
+        np.testing.assert_allclose(
+            api.evaluated_vertices(rig), model.forward(api.get_params(rig), correctives=True).vertices, atol=TOL
+        )
+    after = evaluator.stats(rig)
+    assert after["predicted"] >= before["predicted"] + 2
+    assert after["verified_rewrites"] == before["verified_rewrites"]  # the channel conversion was right
+
+
+def test_degenerate_rotation_channels_convert_as_blender_does(test_model_path):
+    rig = api.create_human(bpy.context, model=test_model_path)
+    cases = [
+        ("QUATERNION", "rotation_quaternion", (0.0, 0.0, 0.0, 0.0)),  # Blender: 180° about X
+        ("QUATERNION", "rotation_quaternion", (2.0, 0.5, -1.0, 0.25)),  # not normalised
+        ("AXIS_ANGLE", "rotation_axis_angle", (1.0, 0.0, 0.0, 0.0)),  # zero axis: identity
+        ("AXIS_ANGLE", "rotation_axis_angle", (0.7, 0.0, 3.0, 4.0)),  # axis not normalised
+        ("ZYX", "rotation_euler", (0.3, -1.2, 2.5)),
+    ]
+    for pb, (mode, prop, value) in zip(rig.pose.bones, cases):
+        pb.rotation_mode = mode
+        setattr(pb, prop, value)
+    _update()
+    n = len(cases)
+    modes, eul, quat, aa = _channels(rig)
+    got = channel_rotations(modes[:n], eul[:n], quat[:n], aa[:n])
+    np.testing.assert_allclose(got, _blender_rotations(rig)[:n], atol=2e-6)
+    pose = api.get_params(rig).pose
+    assert np.all(np.isfinite(pose))

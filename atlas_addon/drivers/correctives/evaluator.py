@@ -14,33 +14,37 @@ Mechanism (one corrective shape key per character, rewritten from numpy):
   the sparse network is recomputed only when one of its input joints changed; nothing is written
   when no character's pose changed.
 * Handlers are ``@persistent``, re-entrancy guarded, never raise into Blender (one log line per
-  character and problem) and keep no Blender references: runtime caches are keyed by
-  ``session_uid`` and dropped on load, undo and redo. The persistent state (the on/off switch and
-  the parameters) lives on the armature object (``Object.atlas``).
+  character and problem) and keep no Blender references: their runtime caches are BLEND caches of
+  :mod:`atlas_addon.core.caches` (keyed by ``session_uid``, dropped on load, undo and redo by the
+  registration's reset handler). The persistent state (the on/off switch and the parameters) lives
+  on the armature object (``Object.atlas``).
 * Writes during a render from the UI happen only with *Render › Lock Interface* on (Blender
   renders frames on another thread); background renders always write.
 """
 
 from __future__ import annotations
 
+import logging
+
 import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
 from ... import character
-from ...bridge import anim_io
+from ...bridge import anim_io, armature_io
 from ...bridge import corrective_io as cio
-from ...core import rigplan as rp
+from ...core import caches, naming
+from ...core.kinds import CorrectiveTarget, Role
 from ...core.live import LiveCorrectives
-from ...core.rotation import axis_angle_to_matrix, euler_xyz_to_matrix, quat_xyzw_to_matrix
+from ...core.rotation import channel_rotations
 from ...log import get_logger, log_once
+from .. import duplicates
 from . import sink
 
 log = get_logger(__name__)
 
 #: feature changes below this (≈ 1e-5 rad) do not trigger a rewrite
 VERIFY_TOLERANCE = 1e-5
-_EULER_ORDERS = {"XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"}
 
 
 class _Entry:
@@ -67,45 +71,39 @@ class _Entry:
         self.groups_recomputed = 0  # groups recomputed by the last update that did work
 
 
-class _State:
-    def __init__(self) -> None:
-        self.entries: dict[int, _Entry] = {}
-        self.busy = False
-        self.rigs_cache: tuple[tuple, list[str]] | None = None
-
-    def clear(self) -> None:
-        self.entries.clear()
-        self.rigs_cache = None
+ENTRIES = caches.cache("live_correctives", caches.Lifetime.BLEND, "evaluator state per rig session_uid")
+_SCENE_RIGS = caches.cache(
+    "scene_rigs", caches.Lifetime.BLEND, "names of the character rigs per scene session_uid (signature: data sizes)"
+)
+_REPAIR = caches.cache("pending_repairs", caches.Lifetime.BLEND, "rig name per session_uid of a queued sink repair")
 
 
-STATE = _State()
-
-
-def clear() -> None:
-    """Drop every runtime cache (load, undo, unregister)."""
-    STATE.clear()
+class _Guard:
+    busy = False  # re-entrancy guard of the handlers
+    objects = -1  # object count at the last verify pass (a drop = something was deleted)
+    sweep_queued = False
 
 
 def mark_dirty() -> None:
-    for e in STATE.entries.values():
+    for e in ENTRIES.values():
         e.dirty = True
         e.live.reset()
 
 
 # ---------------------------------------------------------------------------------------- lookup
 def _scene_rigs(scene) -> list:
-    key = (scene.name, len(bpy.data.objects), len(bpy.data.armatures))
-    cached = STATE.rigs_cache
-    if cached is None or cached[0] != key:
-        names = [o.name for o in scene.objects if o.type == "ARMATURE" and o.atlas.role == "RIG"]
-        STATE.rigs_cache = (key, names)
-        cached = STATE.rigs_cache
+    key = scene.session_uid
+    sig = (scene.name, len(bpy.data.objects), len(bpy.data.armatures))
+    cached = _SCENE_RIGS.get(key)
+    if cached is None or cached[0] != sig:
+        names = [o.name for o in scene.objects if o.type == "ARMATURE" and o.atlas.role == Role.RIG]
+        cached = _SCENE_RIGS[key] = (sig, names)
     objs = scene.objects
     out = []
     for n in cached[1]:
         o = objs.get(n)
-        if o is None or o.type != "ARMATURE" or o.atlas.role != "RIG":
-            STATE.rigs_cache = None  # renamed or removed: rescan next time
+        if o is None or o.type != "ARMATURE" or o.atlas.role != Role.RIG:
+            _SCENE_RIGS.pop(key, None)  # renamed or removed: rescan next time
             continue
         out.append(o)
     return out
@@ -118,15 +116,22 @@ def _entry(rig):
         return None
 
     body = character.body_of(rig)
-    if body is None or body.data.shape_keys is None:
-        return None
+    if body is None:
+        return _off(rig, "body", "it has no body mesh")
     key = body.data.shape_keys
-    kb = key.key_blocks.get(rp.CORRECTIVE_KEY)
-    basis = key.key_blocks.get(rp.BASIS_KEY)
-    if kb is None or basis is None:
+    if key is None:
+        return _off(rig, "key", "its body has no shape keys")
+    if body.data.users > 1 and duplicates.foreign_owner(rig, body) is not None:
+        _schedule_repair(rig)  # a linked duplicate: never write into a Key another character owns
         return None
+    if not any(m.type == "ARMATURE" and m.object == rig for m in body.modifiers):
+        _report(rig, "armature", "its body has no Armature modifier deforming it with this rig")
+    kb = key.key_blocks.get(naming.CORRECTIVE_KEY)
+    basis = key.key_blocks.get(naming.BASIS_KEY)
+    if kb is None or basis is None:
+        return _off(rig, "keys", "its body lost the Basis or the corrective shape key")
     uid = rig.session_uid
-    e = STATE.entries.get(uid)
+    e = ENTRIES.get(uid)
     if (
         e is None
         or e.mesh_name != body.data.name
@@ -134,13 +139,18 @@ def _entry(rig):
         or len(cio.key_points(kb)) != e.num_vertices
     ):
         model = character.model_for(rig)
-        if model.correctives is None or model.num_vertices != len(cio.key_points(kb)):
+        if model.correctives is None:
             return None
-        e = _Entry(rig, body, model)
-        if tuple(pb.name for pb in rig.pose.bones) != e.names:
-            return None
+        if model.num_vertices != len(cio.key_points(kb)):
+            return _off(
+                rig, "vertices", f"its body has {len(cio.key_points(kb))} vertices, its model {model.num_vertices}"
+            )
+        try:
+            e = _Entry(rig, body, model)
+        except KeyError as exc:  # a bone the model does not know (or one missing)
+            return _off(rig, "bones", f"its bones do not match its model ({exc})")
         _resolve_sink(rig, body, e)
-        STATE.entries[uid] = e
+        ENTRIES[uid] = e
     elif e.helper_name and not _helper_ok(rig, body, e):
         _resolve_sink(rig, body, e)
         e.dirty = True
@@ -149,18 +159,43 @@ def _entry(rig):
 
 def _helper_ok(rig, body, e) -> bool:
     h = rig.atlas.corrective_helper
-    return h is not None and h.name == e.helper_name and h.parent == rig and sink.MODIFIER in body.modifiers
+    return (
+        h is not None
+        and h.name == e.helper_name
+        and h.parent == rig
+        and sink.MODIFIER in body.modifiers
+        and len(h.data.vertices) == e.num_vertices
+    )
+
+
+def _report(rig, kind: str, problem: str, what: str = "") -> None:
+    """Tell the user once per character and problem (the handlers run on every update)."""
+    log_once(
+        log,
+        f"health:{rig.name}:{kind}",
+        f"ATLAS '{rig.name}': {problem}{what}; use Repair Character (api.repair_character)",
+        level=logging.WARNING,
+    )
+
+
+def _off(rig, kind: str, problem: str) -> None:
+    """Live correctives cannot run on this character: say so once and leave it alone (no entry)."""
+    _report(rig, kind, problem, ": its live pose correctives are off")
+    ENTRIES.pop(rig.session_uid, None)
 
 
 def _resolve_sink(rig, body, e) -> None:
     """Pick the nodes sink if the character owns a valid helper, else the shape-key sink. A body whose
     modifier points at another character's helper (a Shift+D copy) is disconnected from it and
     queued for repair, so it never shows someone else's correctives."""
-    if rig.atlas.corrective_target == "SHAPE_KEY":
+    if rig.atlas.corrective_target == CorrectiveTarget.SHAPE_KEY:
         e.helper_name = ""
         return
-    helper = sink.helper_of(rig, body)
+    problem = sink.helper_problem(rig, body)
+    helper = rig.atlas.corrective_helper if problem is None else None
     e.helper_name = helper.name if helper is not None else ""
+    if problem is not None and problem != "foreign":  # a Shift+D copy is expected, not a problem
+        _report(rig, "helper", problem, ": its live pose correctives use the shape-key sink (exact, slower)")
     if helper is None:
         mod = sink.modifier(body)
         if mod is not None and mod.node_group is not None:
@@ -170,23 +205,23 @@ def _resolve_sink(rig, body, e) -> None:
                     mod[ident] = None
             except (KeyError, RuntimeError):
                 pass
-        _schedule_repair(rig.name)
+        _schedule_repair(rig)
 
 
-_REPAIR: set[str] = set()
-
-
-def _schedule_repair(rig_name: str) -> None:
-    """Create/repair a character's nodes sink from a timer (never inside a depsgraph handler)."""
-    if rig_name in _REPAIR or bpy.app.background:
+def _schedule_repair(rig) -> None:
+    """Make a linked duplicate independent and create/repair a character's nodes sink, from a timer
+    (never inside a depsgraph handler)."""
+    uid, rig_name = rig.session_uid, rig.name
+    if uid in _REPAIR or bpy.app.background:
         return  # background scripts: the shape-key sink works; api.repair_correctives() upgrades
-    _REPAIR.add(rig_name)
+    _REPAIR[uid] = rig_name
 
     def run():
-        _REPAIR.discard(rig_name)
+        _REPAIR.pop(uid, None)
         rig = bpy.data.objects.get(rig_name)
-        if rig is not None and rig.type == "ARMATURE" and rig.atlas.role == "RIG":
+        if rig is not None and rig.type == "ARMATURE" and rig.atlas.role == Role.RIG:
             try:
+                duplicates.make_independent(rig)
                 repair(rig)
             except Exception:  # noqa: BLE001
                 log_once(log, f"repair:{rig_name}", f"ATLAS correctives: could not repair '{rig_name}'", exc_info=True)
@@ -202,20 +237,25 @@ def set_target(rig, target: str) -> None:
     body = character.body_of(rig)
     if body is None:
         return
-    if target == "NODES":
+    if target == CorrectiveTarget.NODES:
         sink.ensure(rig)  # also zeroes the corrective shape key
     else:
         helper = sink.helper_of(rig, body)
         if helper is not None:
             sink.write_nodes(helper, np.zeros(len(helper.data.vertices) * 3, dtype=np.float32))
-    STATE.entries.pop(rig.session_uid, None)
+    ENTRIES.pop(rig.session_uid, None)
     rig.update_tag()
+
+
+def forget(rig) -> None:
+    """Drop a character's runtime state (after its data was rebuilt): the next update starts fresh."""
+    ENTRIES.pop(rig.session_uid, None)
 
 
 def repair(rig) -> bool:
     """(Re)create the fast nodes sink of a character; True if it now uses it."""
     ok = sink.ensure(rig)
-    STATE.entries.pop(rig.session_uid, None)
+    ENTRIES.pop(rig.session_uid, None)
     return ok
 
 
@@ -346,40 +386,20 @@ def _predictable(rig, e: _Entry) -> bool:
 
 
 def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None:
-    """Host-order local rotations from the rotation channels (f-curves at ``frame`` override)."""
+    """Host-order local rotations from the rotation channels (f-curves at ``frame`` override), by
+    :func:`~atlas_addon.core.rotation.channel_rotations` (the conversion parameter reading uses)."""
     pbs = rig.pose.bones
     n = len(pbs)
-    eul, quat, aa = cio.read_rotation_channels(rig)
+    eul, quat, aa = armature_io.read_rotation_channels(rig)
     if frame is not None:
         for bone, kind, idx, fc in _rotation_fcurves(rig, e):
             (eul, quat, aa)[kind][bone, idx] = fc.evaluate(frame)
     if e.modes is None or len(e.modes) != n:
         e.modes = tuple(pb.rotation_mode for pb in pbs)
-    modes = e.modes
-    rot = np.empty((n, 3, 3))
-    xyz = np.array([m == "XYZ" for m in modes])
-    rot[xyz] = euler_xyz_to_matrix(eul[xyz])
-    for i, m in enumerate(modes):
-        if m == "XYZ":
-            continue
-        if m == "QUATERNION":
-            w, x, y, z = quat[i]
-            if w * w + x * x + y * y + z * z < 1e-20:
-                rot[i] = np.eye(3)
-            else:
-                rot[i] = quat_xyzw_to_matrix(np.array([x, y, z, w]))
-        elif m == "AXIS_ANGLE":
-            ax = aa[i, 1:]
-            rot[i] = np.eye(3) if np.linalg.norm(ax) < 1e-12 else axis_angle_to_matrix(ax, aa[i, 0])
-        elif m in _EULER_ORDERS:
-            mats = {c: axis_angle_to_matrix(np.eye(3)[k], eul[i, k]) for k, c in enumerate("XYZ")}
-            r = np.eye(3)
-            for c in m:  # Blender euler order string = order of application
-                r = mats[c] @ r
-            rot[i] = r
-        else:
-            return None
-    return rot
+    try:
+        return channel_rotations(e.modes, eul, quat, aa)
+    except ValueError:  # a rotation mode this Blender has and we do not know: verify pass only
+        return None
 
 
 def _predict(scene, depsgraph, frame_change: bool) -> None:
@@ -422,7 +442,29 @@ def _predict(scene, depsgraph, frame_change: bool) -> None:
             )
 
 
+def _schedule_sweep() -> None:
+    """Deleted characters leave their hidden helper behind: remove orphans from a timer (cheap check
+    here, the work outside the handler). Background scripts: ``api.remove_orphans()``, and every
+    file load sweeps too (registration)."""
+    n = len(bpy.data.objects)
+    dropped = 0 <= n < _Guard.objects
+    _Guard.objects = n
+    if not dropped or _Guard.sweep_queued or bpy.app.background:
+        return
+    _Guard.sweep_queued = True
+
+    def run():
+        _Guard.sweep_queued = False
+        try:
+            sink.remove_orphans()
+        except Exception:  # noqa: BLE001
+            log_once(log, "sweep", "ATLAS: could not remove the helpers of deleted characters", exc_info=True)
+
+    bpy.app.timers.register(run, first_interval=0.0)
+
+
 def _verify(scene, depsgraph) -> None:
+    _schedule_sweep()
     if not _may_write(scene, depsgraph):
         return
     for rig in _scene_rigs(scene):
@@ -452,15 +494,15 @@ def _verify(scene, depsgraph) -> None:
 
 # ---------------------------------------------------------------------------------------- handlers
 def _guarded(fn, *args) -> None:
-    if STATE.busy:
+    if _Guard.busy:
         return
-    STATE.busy = True
+    _Guard.busy = True
     try:
         fn(*args)
     except Exception:  # noqa: BLE001
         log_once(log, "handler", "ATLAS correctives handler failed", exc_info=True)
     finally:
-        STATE.busy = False
+        _Guard.busy = False
 
 
 @persistent
@@ -483,40 +525,14 @@ def on_frame_change_post(scene, depsgraph=None):
     _guarded(_verify, scene, depsgraph)
 
 
-@persistent
-def on_reset(*_args):
-    """load_pre / load_post / undo_post / redo_post: caches may point at replaced data."""
-    try:
-        clear()
-    except Exception:  # noqa: BLE001
-        log_once(log, "reset", "ATLAS correctives cache reset failed", exc_info=True)
-
-
+#: (bpy.app.handlers list name, handler), registered by :mod:`atlas_addon.registration` (the caches
+#: above are dropped by its reset handler on load, undo and redo)
 HANDLERS = (
     ("depsgraph_update_pre", on_depsgraph_update_pre),
     ("depsgraph_update_post", on_depsgraph_update_post),
     ("frame_change_pre", on_frame_change_pre),
     ("frame_change_post", on_frame_change_post),
-    ("load_pre", on_reset),
-    ("load_post", on_reset),
-    ("undo_post", on_reset),
-    ("redo_post", on_reset),
 )
-
-
-def register_handlers() -> None:
-    for name, fn in HANDLERS:
-        lst = getattr(bpy.app.handlers, name)
-        if fn not in lst:
-            lst.append(fn)
-
-
-def unregister_handlers() -> None:
-    for name, fn in reversed(HANDLERS):
-        lst = getattr(bpy.app.handlers, name)
-        while fn in lst:
-            lst.remove(fn)
-    clear()
 
 
 # ---------------------------------------------------------------------------------------- API
@@ -558,11 +574,11 @@ def sink_kind(rig) -> str | None:
     got = _entry(rig)
     if got is None:
         return None
-    return "NODES" if got[0].helper_name else "SHAPE_KEY"
+    return CorrectiveTarget.NODES if got[0].helper_name else CorrectiveTarget.SHAPE_KEY
 
 
 def stats(rig) -> dict | None:
-    e = STATE.entries.get(rig.session_uid)
+    e = ENTRIES.get(rig.session_uid)
     if e is None:
         return None
     return {
@@ -572,5 +588,5 @@ def stats(rig) -> dict | None:
         "updates": e.live.updates,
         "skipped": e.live.skipped,
         "groups_recomputed": e.groups_recomputed,
-        "sink": "NODES" if e.helper_name else "SHAPE_KEY",
+        "sink": CorrectiveTarget.NODES if e.helper_name else CorrectiveTarget.SHAPE_KEY,
     }
