@@ -57,6 +57,6 @@ def draw_overlay(
     for i in np.nonzero(vis)[0]:
         _line(img, target_xy[i], fitted_xy[i], np.array([1.0, 0.9, 0.1]))
     for i in np.nonzero(vis)[0]:
-        _disc(img, *target_xy[i], r, np.array([1.0, 0.15, 0.1]))
-        _disc(img, *fitted_xy[i], r + 1.5, np.array([0.1, 0.95, 1.0]), ring=True)
+        _disc(img, target_xy[i, 0], target_xy[i, 1], r, np.array([1.0, 0.15, 0.1]))
+        _disc(img, fitted_xy[i, 0], fitted_xy[i, 1], r + 1.5, np.array([0.1, 0.95, 1.0]), ring=True)
     return img

@@ -98,7 +98,7 @@ class FitSettings:
         so a model inside the mask costs less than one outside it, the target-to-model pull is
         weaker and the surface-shape prior stronger (the add-on's default; the synthetic benchmark
         uses the plain defaults, its masks are the body's own)."""
-        base = {"inside_weight": 0.3, "reverse_weight": 0.2, "shape_prior": 0.6}
+        base: dict[str, Any] = {"inside_weight": 0.3, "reverse_weight": 0.2, "shape_prior": 0.6}
         base.update(overrides)
         return cls(**base)
 
@@ -351,6 +351,7 @@ class _Fitter:
         total = float((w * cost).sum())
         if layout is None:
             return total, r, None
+        assert jac is not None
         J3 = layout.matrix({k: v[sel] for k, v in jac.items()}, int(sel.sum()))
         Jm = np.einsum("nij,njp->nip", dp, J3) * (self.kscale * sw)[:, None, None]
         return total, r, Jm.reshape(-1, layout.size)
@@ -516,7 +517,7 @@ class _Fitter:
 
     # -------------------------------------------------------------- stage 2: skeleton + pose
     def _skeleton_stage(self, p: Params, cam: Camera, iterations: tuple[int, ...], prior_scale: float = 1.0):
-        blocks = ("grot", "gtrans", "pose", "skel")
+        blocks: tuple[str, ...] = ("grot", "gtrans", "pose", "skel")
         if self.cfg.shape_from_keypoints:
             blocks = (*blocks, "shape")
         layout = _Layout(self.model, self.pose_joints, blocks)
@@ -568,7 +569,7 @@ class _Fitter:
             u, v = d / np.linalg.norm(d), d2 / np.linalg.norm(d2)
             axis = np.cross(u, v)
             ang = math.atan2(np.linalg.norm(axis), float(u @ v))
-            rdelta = axis_angle_to_matrix(axis / np.linalg.norm(axis), ang)
+            rdelta = axis_angle_to_matrix(axis / np.linalg.norm(axis), np.asarray(ang))
             pr = st.rotations[m.joint_parents[ja]] @ m.prerotation_matrices[ja]
             wj = st.rotations[ja]
             q = p.copy()
@@ -633,6 +634,7 @@ class _Fitter:
         best_iou = -1.0
         for rnd in range(cfg.silhouette_rounds):
             verts = self.model.forward(p, correctives=cfg.correctives).vertices
+            assert self.render is not None
             ids = self.render(verts, cam)
             self.renders += 1
             cur_iou = iou(ids >= 0, mask)
@@ -652,6 +654,7 @@ class _Fitter:
 
             p, _ = yield from self.run_lm(p, layout, objective, cfg.silhouette_inner)
         verts = self.model.forward(p, correctives=cfg.correctives).vertices
+        assert self.render is not None
         ids = self.render(verts, cam)
         self.renders += 1
         final_iou = iou(ids >= 0, mask)
@@ -696,6 +699,7 @@ class _Fitter:
             self.history.append({"stage": "camera", "focal_px": f, "cost": cost})
             if best is None or cost < best[2]:
                 best = (starts, cam, cost)
+        assert best is not None
         starts, cam, _ = best
         times["camera"] = time.perf_counter() - t0
         # stage 2, from each distinct stage-1 solution
