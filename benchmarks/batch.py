@@ -1,6 +1,6 @@
 """Batch throughput: items per minute and peak RAM per worker of ``headless/batch.py``.
 
-    python benchmarks/batch.py [--count 40] [--workers 2] [--formats usd] [--model PATH] [--motion FILE]
+    .venv/bin/python benchmarks/batch.py [--count 40] [--workers 2] [--formats usd] [--model PATH] [--motion FILE]
 
 Runs one batch of ``--count`` random identities of the built-in body (static, USD by default) with
 ``--workers`` local processes in a temporary folder and prints the wall-clock throughput (items per

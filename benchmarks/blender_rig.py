@@ -1,6 +1,6 @@
 """Blender rig benchmarks (bpy module): create-human, slider -> evaluated mesh, pose -> evaluated mesh.
 
-    python benchmarks/blender_rig.py [--repeat 15] [--model PATH ...]
+    .venv/bin/python benchmarks/blender_rig.py [--repeat 15] [--model PATH ...]
 
 Measures on the built-in default body when its file exists, on a default-body-sized synthetic model
 (~13.9k vertices, 32 shape / 16 skeleton components) and on the small test model. Prints medians

@@ -1,6 +1,6 @@
 """Live pose correctives in Blender vs the SMPL-X add-on mechanism, on the same default body.
 
-    python benchmarks/correctives_blender.py [--repeat 30] [--frames 40] [--model PATH]
+    .venv/bin/python benchmarks/correctives_blender.py [--repeat 30] [--frames 40] [--model PATH]
 
 Three configurations of one ATLAS character (bpy module, background mode):
 

@@ -1,6 +1,7 @@
 """Single-image fitting on synthetic scenes with known answers (bpy module: Blender renders the masks).
 
-    python benchmarks/fit_synthetic.py [--scenes 10] [--size 512] [--variants main,noise3,kponly,joint,joint3,focal]
+    .venv/bin/python benchmarks/fit_synthetic.py [--scenes 10] [--size 512] \\
+        [--variants main,noise3,kponly,joint,joint3,focal]
 
 Each scene: an identity ``Model.sample_params(seed)``, a random plausible pose, a random camera
 (35–85 mm, azimuth all round, elevation ±15°), the ground-truth mask rendered by Blender (Workbench,

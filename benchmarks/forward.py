@@ -1,6 +1,6 @@
 """Milliseconds per Model.forward, with and without correctives, single-threaded.
 
-Usage: python benchmarks/forward.py [--repeat N] [--model PATH]
+Usage: .venv/bin/python benchmarks/forward.py [--repeat N] [--model PATH]
 
 Runs the synthetic test model at ~1k / ~14k / ~100k vertices and the built-in default body (if
 installed). BLAS is pinned to one thread so the numbers are single-threaded. The goal on the

@@ -1,6 +1,6 @@
 """Body by measurements on the default body: measurement cost and solve-to-targets time/accuracy.
 
-Usage: python benchmarks/measure_solve.py [--trials N] [--threads N]
+Usage: .venv/bin/python benchmarks/measure_solve.py [--trials N] [--threads N]
 
 Targets are drawn from prior samples inside ±2.8σ (reachable by construction): all 14
 measurements at once, and random subsets, each solved from another sampled body. Prints the time

@@ -1,12 +1,12 @@
 """Batch: N identities × optional motions -> files per item + a JSON manifest (docs/animation.md).
 
-    python headless/batch.py --out out/batch --count 100 --formats usd
-    python headless/batch.py --out out/batch --count 20 --identities presets --motion walk.bvh --motion fit.npz \\
-        --formats usd,glb,fbx,png,npz,blend
-    python headless/batch.py --out out/batch --count 1000 --shard 3/16        # one task of a job array
-    python headless/batch.py --out out/batch --count 1000 --merge             # after all shards: manifest.json
-    python headless/batch.py --out out/batch --count 1000 --workers 2         # local processes
-    python headless/batch.py --out out/batch --count 1000 --ray auto          # tasks on a Ray cluster
+    .venv/bin/python headless/batch.py --out out/batch --count 100 --formats usd
+    .venv/bin/python headless/batch.py --out out/batch --count 20 --identities presets \\
+        --motion walk.bvh --motion fit.npz --formats usd,glb,fbx,png,npz,blend
+    .venv/bin/python headless/batch.py --out out/batch --count 1000 --shard 3/16        # one task of a job array
+    .venv/bin/python headless/batch.py --out out/batch --count 1000 --merge             # after all shards
+    .venv/bin/python headless/batch.py --out out/batch --count 1000 --workers 2         # local processes
+    .venv/bin/python headless/batch.py --out out/batch --count 1000 --ray auto          # tasks on a Ray cluster
 
 Items are numbered ``k = identity × motions + motion``. Everything about item ``k`` is a function of
 ``k`` and the settings only (the identity seed derives from ``--seed`` and the identity index; each
@@ -634,4 +634,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from headless.environment import require
+
+    require("numpy", "bpy", script="batch.py")
     sys.exit(main())

@@ -2,7 +2,7 @@
 
 Run from the project root with the bpy module (the project venv) or inside Blender::
 
-    python headless/fit_image.py IMAGE --out DIR [--mask MASK.png] [--keypoints KP.json] [--focal-px F]
+    .venv/bin/python headless/fit_image.py IMAGE --out DIR [--mask MASK.png] [--keypoints KP.json] [--focal-px F]
     blender --background --factory-startup --python headless/fit_image.py -- IMAGE --out DIR ...
 
 Writes ``DIR/fit.json`` (schema in docs/fitting.md: params, camera, seconds, keypoint_error_px,
@@ -118,4 +118,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from headless.environment import require
+
+    require("numpy", "bpy", script="fit_image.py")
     sys.exit(main())

@@ -1,6 +1,6 @@
 """Evaluate an ATLAS model with numpy only (no Blender) and write the posed mesh as an OBJ.
 
-    python headless/forward_obj.py --out out/ [--model PATH] [--preset NAME | --random SEED]
+    .venv/bin/python headless/forward_obj.py --out out/ [--model PATH] [--preset NAME | --random SEED]
                                    [--params params.json] [--no-correctives]
 
 Uses the built-in default body when installed, otherwise (or with --test-model) the synthetic
@@ -17,6 +17,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+if __name__ == "__main__":
+    from headless.environment import require
+
+    require("numpy", script="forward_obj.py")
 
 import numpy as np  # noqa: E402
 

@@ -2,7 +2,7 @@
 
 Run with the bpy module (the project venv) or inside Blender::
 
-    python headless/make_human.py --random 7 --pose demo --out out/
+    .venv/bin/python headless/make_human.py --random 7 --pose demo --out out/
     blender --background --factory-startup --python headless/make_human.py -- --preset NAME --out out/
 
 Options: ``--preset NAME`` or ``--random SEED`` (default: the mean body), ``--model PATH`` (an ATLAS
@@ -351,4 +351,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from headless.environment import require
+
+    require("numpy", "bpy", script="make_human.py")
     sys.exit(main())

@@ -16,10 +16,10 @@ way (docs/default_model.md):
 
 Usage::
 
-    python tools/build_default_model.py                       # full build -> atlas_addon/data/
-    python tools/build_default_model.py --wheel /tmp/anny/anny-0.6.2-py3-none-any.whl
-    python tools/build_default_model.py --out /tmp/m.npz --train 120   # reduced build
-    python tools/build_default_model.py --hands-only                   # refresh only the hand-pose basis
+    .venv/bin/python tools/build_default_model.py                       # full build -> atlas_addon/data/
+    .venv/bin/python tools/build_default_model.py --wheel /tmp/anny/anny-0.6.2-py3-none-any.whl
+    .venv/bin/python tools/build_default_model.py --out /tmp/m.npz --train 120   # reduced build
+    .venv/bin/python tools/build_default_model.py --hands-only                   # refresh only the hand-pose basis
 
 Correctives: the committed file may later carry a ``correctives`` block (tools/train_correctives.py).
 This script never drops it silently: if ``--out`` already holds correctives, pass

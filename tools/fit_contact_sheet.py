@@ -1,6 +1,6 @@
 """Contact sheet of single-image fits: input | overlay | fitted body from another angle.
 
-    python tools/fit_contact_sheet.py [--out docs/images/fit_examples.png] [--synthetic 3] [--no-photos]
+    .venv/bin/python tools/fit_contact_sheet.py [--out docs/images/fit_examples.png] [--synthetic 3] [--no-photos]
 
 Rows 1..N: synthetic scenes (a studio-lit Workbench render of a sampled body through a random
 camera; ground-truth BlazePose-33 keypoints and mask). Then the detector path on the public-domain /

@@ -1,9 +1,9 @@
 #!/usr/bin/env python
 """Measure and print everything the default-body issue asks for, on a built model file.
 
-    python tools/report_default_model.py                      # the committed atlas_addon/data/atlas_default.npz
-    python tools/report_default_model.py --model /tmp/m.npz --eval 200 --samples 1000
-    python tools/report_default_model.py --skeleton-md > docs/skeleton_tables.md   # tables for docs
+    .venv/bin/python tools/report_default_model.py                      # the committed default body
+    .venv/bin/python tools/report_default_model.py --model /tmp/m.npz --eval 200 --samples 1000
+    .venv/bin/python tools/report_default_model.py --skeleton-md > docs/skeleton_tables.md   # tables for docs
 
 Held-out reconstruction needs the anny wheel (same lookup as the build: --wheel, .cache/anny, pip).
 """

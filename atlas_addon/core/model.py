@@ -533,7 +533,7 @@ def load_model(path: str | Path | None = None, cache: bool = True) -> Model:
         if not path.is_file():
             raise DefaultModelMissingError(
                 f"the built-in default model is not installed ({path}); build it with "
-                "'python tools/build_default_model.py' or pass the path of an ATLAS model file"
+                "'.venv/bin/python tools/build_default_model.py' or pass the path of an ATLAS model file"
             )
     try:
         path = Path(path).resolve()

@@ -7,6 +7,7 @@ with a stub set-up and a stub interpreter that prints the arguments it would pas
 
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -51,3 +52,18 @@ def test_other_model_drops_the_default_preset_and_expressions(main_sh):
     argv = main_sh("--model", "other.npz")
     assert "--preset" not in argv and "--expression" not in argv
     assert argv[-2:] == ["--model", "other.npz"]
+
+
+@pytest.mark.parametrize("job", ["make_human.py", "batch.py", "fit_image.py", "forward_obj.py"])
+def test_headless_job_without_the_environment_says_how_to_run_it(job, tmp_path):
+    """`python headless/batch.py` with a Python that lacks numpy/bpy (``-S``: no site-packages) stops with status 2
+    and names the interpreter to use, not a ModuleNotFoundError traceback."""
+    proc = subprocess.run(
+        [sys.executable, "-S", str(ROOT / "headless" / job), "--out", str(tmp_path / "o")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert f".venv/bin/python headless/{job} --out" in proc.stderr

@@ -2,7 +2,7 @@
 skeletal attributes (15 scales + 61 lengths), MakeHuman bone folding and pose limits.
 
 All of this is plain data plus small helpers; docs/skeleton.md is generated from the same tables
-(``python tools/report_default_model.py --skeleton-md``) so the documentation cannot drift.
+(``.venv/bin/python tools/report_default_model.py --skeleton-md``) so the documentation cannot drift.
 """
 
 from __future__ import annotations
