@@ -51,6 +51,7 @@ FORMATS = ("usd", "glb", "fbx", "png", "npz", "blend")
 NON_DETERMINISTIC = ("blend",)  # .blend files store memory addresses
 POSES = {"rest": "REST", "a": "A_POSE", "t": "T_POSE", "demo": "DEMO"}
 SCENE_FPS = 30
+MIN_RESOLUTION, MAX_RESOLUTION = 16, 8192  # preview PNG height (Workbench on the CPU allocates W x H buffers)
 
 
 def progress(msg: str) -> None:
@@ -126,6 +127,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error(f"unknown format(s) {', '.join(bad)} (choose from {', '.join(FORMATS)})")
     if args.count < 0 or args.workers < 1:
         ap.error("--count must be >= 0 and --workers >= 1")
+    if not args.out.strip():
+        ap.error("--out is empty (name the output folder)")
+    if not args.formats:
+        ap.error(f"--formats names no format (choose from {', '.join(FORMATS)})")
+    if args.seed < 0:
+        ap.error(f"--seed must be >= 0, not {args.seed}")
+    if not MIN_RESOLUTION <= args.resolution <= MAX_RESOLUTION:
+        ap.error(f"--resolution must be {MIN_RESOLUTION}..{MAX_RESOLUTION} px, not {args.resolution}")
     return args
 
 
@@ -158,13 +167,19 @@ def check_output(out: Path) -> None:
 
 def make_settings(args) -> Settings:
     from atlas_addon.core import load_model
+    from atlas_addon.core.errors import MotionError
+    from atlas_addon.core.retarget import get_map
     from atlas_addon.core.rigplan import rig_fingerprint
 
     model = load_model(args.model or None)
     motions = []
     for m in args.motion:
         p = Path(m)
-        motions.append({"file": p.name, "sha256": _sha256(p) if p.is_file() else None})
+        if not p.is_file():  # a typo fails every item alike: a bad setting, not a failing item
+            raise MotionError(f"--motion {m}: no such file")
+        motions.append({"file": p.name, "sha256": _sha256(p)})
+    if args.map:
+        get_map(args.map)  # an unknown map name or a bad JSON map: JointMapError before any item runs
     return Settings(
         count=args.count,
         identities=args.identities,
@@ -546,7 +561,11 @@ def run_parallel(args, settings: Settings, out: Path) -> int:
             progress("error: --ray needs the optional dependency ray (pip install 'ray==2.61.0')")
             return 2
         address = None if args.ray == "local" else args.ray
-        ray.init(address=address, include_dashboard=False, log_to_driver=True)
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=True)
+        except Exception as exc:  # noqa: BLE001 - ray raises RuntimeError/ConnectionError/ValueError for bad addresses
+            progress(f"error: --ray {args.ray}: cannot start or join Ray: {type(exc).__name__}: {exc}")
+            return 2
 
         @ray.remote(num_cpus=1, max_retries=2)
         def task(cmd):
@@ -598,8 +617,8 @@ def main(argv: list[str] | None = None) -> int:
 
     out = Path(args.out).resolve()
     try:
+        settings = make_settings(args)  # before the folder is made: bad settings leave no trace
         check_output(out)
-        settings = make_settings(args)
     except AtlasError as exc:
         progress(f"error: {exc}")
         return 2
