@@ -102,9 +102,11 @@ def main(argv: list[str] | None = None) -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
         doc = res.to_json(model)
         (out_dir / "fit.json").write_text(json.dumps(doc, indent=1))
-        photo = images.read_image(args.image)
-        kp = res.target
-        over = draw_overlay(photo, res.fitted_mask, kp.xy, kp.confidence > 0, res.projected_keypoints)
+        h, w = res.fitted_mask.shape  # the overlay is drawn at the size the fit ran at
+        photo = images.read_image(args.image, (w, h))
+        work = res.rescaled(w, h)
+        kp = work.target
+        over = draw_overlay(photo, res.fitted_mask, kp.xy, kp.confidence > 0, work.projected_keypoints)
         images.write_png(out_dir / "overlay.png", over)
         api.use_fit_camera(rig, bpy.context.scene)
         bpy.ops.wm.save_as_mainfile(filepath=str(out_dir / "fit.blend"), compress=True)

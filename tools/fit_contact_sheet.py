@@ -108,9 +108,11 @@ def main(argv=None) -> int:
                 path = ROOT / "tools" / "fit_photos" / name
                 bpy.ops.wm.read_factory_settings(use_empty=True)
                 res = api.fit_image(None, str(path))
-                photo = images.read_image(path)
-                kp = res.target
-                over = draw_overlay(photo, res.fitted_mask, kp.xy, kp.confidence > 0, res.projected_keypoints)
+                h, w = res.fitted_mask.shape  # the fit's working size
+                photo = images.read_image(path, (w, h))
+                work = res.rescaled(w, h)
+                kp = work.target
+                over = draw_overlay(photo, res.fitted_mask, kp.xy, kp.confidence > 0, work.projected_keypoints)
                 side = shaded(model.forward(res.params).vertices)
                 rows.append((photo, over, side))
                 iou = "—" if res.mask_iou is None else f"{res.mask_iou:.3f}"

@@ -6,7 +6,6 @@ raises the typed :mod:`~atlas_addon.core.errors` fit errors with the problem nam
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import bpy
@@ -14,6 +13,7 @@ import numpy as np
 
 from ..bridge import fit_io
 from ..core.errors import FitImageError, FitMaskError
+from ..core.fitting.raster import BoxDownscaler
 
 __all__ = ["MAX_SIDE", "image_size", "read_image", "read_mask", "write_png"]
 
@@ -35,25 +35,34 @@ def _check_file(path: Path, error) -> None:
         raise error(f"file is too large ({path.stat().st_size // 2**20} MB): {path}")
 
 
-def _read(path: str | os.PathLike, error, what: str) -> np.ndarray:
-    """(H, W, C) float32 in [0, 1] (floats as stored for HDR/EXR), top row first."""
+def _bands(path, error, what: str):
+    """((W, H), channels, iterator of (y0, (rows, W, C) float32 band)) of an image file, top row first: the header
+    is checked before any pixel is decoded, and pixels are decoded a band of rows at a time (never the whole image
+    as floats, see :mod:`~atlas_addon.core.fitting.raster`)."""
     p = Path(bpy.path.abspath(str(path)))
     _check_file(p, error)
     if _oiio is not None:
         inp = _oiio.ImageInput.open(str(p))
         if inp is None:
             raise error(f"cannot read the {what} {p.name}: {_oiio.geterror() or 'unknown format'}")
-        try:
-            s = inp.spec()
-            if s.width <= 0 or s.height <= 0 or max(s.width, s.height) > MAX_SIDE:
-                raise error(f"the {what} {p.name} has an unusable size {s.width}×{s.height}")
-            px = inp.read_image(0, 0, 0, s.nchannels, "float")
-        finally:
+        s = inp.spec()
+        if s.width <= 0 or s.height <= 0 or max(s.width, s.height) > MAX_SIDE or s.nchannels <= 0:
             inp.close()
-        if px is None:
-            raise error(f"cannot decode the {what} {p.name}")
-        px = np.asarray(px, dtype=np.float32)
-        return px.reshape(s.height, s.width, s.nchannels)
+            raise error(f"the {what} {p.name} has an unusable size {s.width}×{s.height}×{s.nchannels}")
+        size, nch = (int(s.width), int(s.height)), int(s.nchannels)
+
+        def oiio_bands(rows: int):
+            try:
+                for y in range(0, size[1], rows):
+                    y1 = min(size[1], y + rows)
+                    px = inp.read_scanlines(0, 0, y, y1, 0, 0, nch, "float")
+                    if px is None or np.size(px) != (y1 - y) * size[0] * nch:
+                        raise error(f"cannot decode the {what} {p.name}: {inp.geterror() or 'truncated'}")
+                    yield y, np.asarray(px, dtype=np.float32).reshape(y1 - y, size[0], nch)
+            finally:
+                inp.close()
+
+        return size, nch, oiio_bands
     try:
         img = bpy.data.images.load(str(p), check_existing=False)
     except RuntimeError as exc:
@@ -62,19 +71,38 @@ def _read(path: str | os.PathLike, error, what: str) -> np.ndarray:
         w, h = img.size
         if w <= 0 or h <= 0 or max(w, h) > MAX_SIDE:
             raise error(f"the {what} {p.name} has an unusable size {w}×{h}")
-        return fit_io.image_pixels(img)
+        px = fit_io.image_pixels(img)
     finally:
         bpy.data.images.remove(img)
 
+    def array_bands(rows: int):
+        for y in range(0, px.shape[0], rows):
+            yield y, px[y : y + rows]
 
-def read_image(path) -> np.ndarray:
-    """The photo as (H, W, 3) float32 RGB (grey images are repeated to three channels)."""
-    px = _read(path, FitImageError, "image")
-    if px.shape[2] == 1:
+    return (int(w), int(h)), int(px.shape[2]), array_bands
+
+
+def _target(size: tuple[int, int], want: tuple[int, int] | None, what: str, error) -> tuple[int, int]:
+    if want is None:
+        return size
+    want = (int(want[0]), int(want[1]))
+    if not (1 <= want[0] <= size[0] and 1 <= want[1] <= size[1]):
+        raise error(f"cannot scale the {what} of {size[0]}×{size[1]} px to {want[0]}×{want[1]} px")
+    return want
+
+
+def read_image(path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """The photo as (h, w, 3) float32 RGB (grey images repeated to three channels, a grey + alpha image's grey
+    too), box-downscaled to ``size`` (w, h) when given (the fit's working size), else at its own size."""
+    full, nch, bands = _bands(path, FitImageError, "image")
+    size = _target(full, size, "image", FitImageError)
+    colour = 1 if nch <= 2 else 3  # grey, grey + alpha: one colour channel
+    down = BoxDownscaler(full, size, colour)
+    for y, band in bands(down.band_rows()):
+        down.add(y, np.nan_to_num(band[:, :, :colour], nan=0.0, posinf=1.0, neginf=0.0))
+    px = down.result()
+    if colour == 1:
         px = np.repeat(px, 3, axis=2)
-    px = px[:, :, :3]
-    if not np.isfinite(px).all():
-        px = np.nan_to_num(px, nan=0.0, posinf=1.0, neginf=0.0)
     return px
 
 
@@ -88,25 +116,37 @@ def image_size(path) -> tuple[int, int]:
             raise FitImageError(f"cannot read the image {p.name}: {_oiio.geterror() or 'unknown format'}")
         s = inp.spec()
         inp.close()
+        if s.width <= 0 or s.height <= 0 or max(s.width, s.height) > MAX_SIDE:
+            raise FitImageError(f"the image {p.name} has an unusable size {s.width}×{s.height}")
         return int(s.width), int(s.height)
     h, w = read_image(p).shape[:2]
     return w, h
 
 
-def read_mask(path, size: tuple[int, int] | None = None) -> np.ndarray:
-    """A person mask as (H, W) bool: non-zero = person (the alpha channel if the other channels are
-    constant, else any colour channel). ``size`` (W, H) must match when given."""
-    px = _read(path, FitMaskError, "mask")
-    h, w = px.shape[:2]
-    if size is not None and (w, h) != tuple(size):
-        raise FitMaskError(f"the mask is {w}×{h} px but the image is {size[0]}×{size[1]} px")
-    px = np.nan_to_num(px)
-    if px.shape[2] in (2, 4) and np.ptp(px[:, :, : px.shape[2] - 1]) == 0:
-        m = px[:, :, -1] > 0
-    else:
-        m = (px[:, :, : min(3, px.shape[2])] > 0).any(axis=2)
-    if not m.any():
+def read_mask(path, size: tuple[int, int] | None = None, work_size: tuple[int, int] | None = None) -> np.ndarray:
+    """A person mask as (h, w) bool: non-zero = person (the alpha channel if the other channels are
+    constant, else any colour channel). ``size`` (W, H) must match when given; ``work_size`` box-downscales it
+    (a working pixel is the person's when most of its box is)."""
+    full, nch, bands = _bands(path, FitMaskError, "mask")
+    if size is not None and full != tuple(size):
+        raise FitMaskError(f"the mask is {full[0]}×{full[1]} px but the image is {size[0]}×{size[1]} px")
+    work = _target(full, work_size, "mask", FitMaskError)
+    has_alpha = nch in (2, 4)
+    colour = nch - 1 if has_alpha else min(3, nch)
+    down = BoxDownscaler(full, work, 2)  # (any colour channel > 0, alpha > 0) per source pixel
+    lo, hi = np.inf, -np.inf
+    for y, band in bands(down.band_rows()):
+        band = np.nan_to_num(band)
+        c = band[:, :, :colour]
+        lo, hi = min(lo, float(c.min())), max(hi, float(c.max()))
+        alpha = band[:, :, -1] > 0 if has_alpha else np.zeros(band.shape[:2], dtype=bool)
+        down.add(y, np.stack([(c > 0).any(axis=2), alpha], axis=2))
+    share = down.result()[:, :, 1 if has_alpha and lo == hi else 0]
+    if not share.any():
         raise FitMaskError("the mask is empty (no non-zero pixel)")
+    m = share > 0.5 if work != full else share > 0
+    if not m.any():
+        raise FitMaskError(f"the mask's person is too small to see at the fit's working size {work[0]}×{work[1]} px")
     return m
 
 

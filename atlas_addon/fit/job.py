@@ -8,7 +8,6 @@ generator) or an error only removes the private render scene.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Generator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,9 +16,19 @@ import bpy
 import numpy as np
 
 from .. import character
-from ..core.errors import FitImageError, FocalLengthError
-from ..core.fitting import FitInputs, FitProgress, FitResult, FitSettings, iter_fit, load_keypoints
-from ..core.fitting.keypoint_maps import Keypoints2D
+from ..core.errors import FitImageError
+from ..core.fitting import (
+    MIN_PERSON_PX,
+    FitInputs,
+    FitProgress,
+    FitResult,
+    FitSettings,
+    check_focal_px,
+    iter_fit,
+    load_keypoints,
+    working_size,
+)
+from ..core.fitting.keypoint_maps import Keypoints2D, validate_keypoints
 from ..core.fitting.overlay import draw_overlay
 from ..core.params import Params
 from . import detect, images
@@ -49,61 +58,82 @@ class FitRequest:
 
 @dataclass
 class FitJob:
-    """Inputs read from disk (or detected), the photo, and after the run the result."""
+    """Inputs read from disk (or detected) at the fit's working size, the photo at that size, and after the run
+    the result (in the photo's own pixels; ``fitted_mask`` at the working size)."""
 
     request: FitRequest
     photo: np.ndarray
     inputs: FitInputs
+    full_size: tuple[int, int] = (0, 0)  # (W, H) of the photo file
     result: FitResult | None = None
     fitted_mask: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
 
+    @property
+    def working_size(self) -> tuple[int, int]:
+        return self.inputs.width, self.inputs.height
+
 
 def prepare(request: FitRequest, start: Params | None = None) -> FitJob:
-    """Read and validate the photo, mask and keypoints (detector when no keypoints file)."""
+    """Read and validate the photo, mask and keypoints (detector when no keypoints file), at the working size
+    (``core.fitting.working_size``: the photo's header is read first, pixels are decoded in bands and
+    box-downscaled, so a huge photo never sits in memory as floats)."""
     if not request.image:
         raise FitImageError("no image given")
-    if request.focal_px is not None and not (math.isfinite(request.focal_px) and request.focal_px > 0):
-        raise FocalLengthError(f"focal length must be a positive number of pixels, got {request.focal_px!r}")
-    photo = images.read_image(request.image)
-    h, w = photo.shape[:2]
-    mask = images.read_mask(request.mask, (w, h)) if request.mask else None
+    if request.focal_px is not None:
+        check_focal_px(request.focal_px)  # type and sign before the photo is read
+    W, H = images.image_size(request.image)
+    if request.focal_px is not None:
+        check_focal_px(request.focal_px, W, H)  # a lens a camera can have, for this image's size
     notes: list[str] = []
+    kp_full = None
     if request.keypoints:
-        kp = load_keypoints(bpy.path.abspath(request.keypoints), image_size=(w, h))
+        kp_full = load_keypoints(bpy.path.abspath(request.keypoints), image_size=(W, H))
+        validate_keypoints(kp_full, (W, H))  # at the photo's own size: "too small" means too few of its pixels
+        w, h = working_size(W, H, kp_full.height_px(), MIN_PERSON_PX)
+    else:
+        w, h = working_size(W, H)
+    if (w, h) != (W, H):
+        notes.append(f"fitted at {w}×{h} px (the photo is {W}×{H} px)")
+    photo = images.read_image(request.image, (w, h))
+    mask = images.read_mask(request.mask, (W, H), (w, h)) if request.mask else None
+    if kp_full is not None:
+        kp = kp_full.rescaled((W, H), (w, h))
     else:
         kp, det_mask = detect.detect(photo)
         if mask is None and det_mask is not None and det_mask.shape == (h, w):
             mask = det_mask
             notes.append("mask from the detector")
+    focal = None if request.focal_px is None else float(request.focal_px) * max(w, h) / max(W, H)
     inputs = FitInputs(
         keypoints=kp,
         width=w,
         height=h,
         mask=mask,
-        focal_px=request.focal_px,
+        focal_px=focal,
         expression=None if start is None else start.expression,
         start=start,
     )
-    return FitJob(request, photo, inputs, notes=notes)
+    return FitJob(request, photo, inputs, (W, H), notes=notes)
 
 
 def iter_fit_image(model, job: FitJob, settings: FitSettings | None = None) -> Generator[FitProgress, None, FitJob]:
-    """Run the solver (yielding progress) with a private Workbench renderer; returns the job with
-    its result and the final rendered mask. Closing the generator cancels cleanly."""
+    """Run the solver (yielding progress) with a private Workbench renderer at the working size; returns the job
+    with its result in the photo's own pixels and the final rendered mask. Closing the generator cancels cleanly."""
     inp = job.inputs
     with MaskRenderer(model, inp.width, inp.height) as render:
         result = yield from iter_fit(model, inp, render, settings)
         verts = model.forward(result.params).vertices
         job.fitted_mask = render(verts, result.camera) >= 0
-    job.result = result
     result.fitted_mask = job.fitted_mask
     result.notes.extend(job.notes)
+    job.result = result.rescaled(*job.full_size)
     return job
 
 
 def overlay_image(job: FitJob) -> np.ndarray:
-    r = job.result
+    """The overlay at the working size (the photo as fitted, the fitted outline, target and fitted keypoints)."""
+    r = job.result.rescaled(*job.working_size)
     kp: Keypoints2D = job.inputs.keypoints
     return draw_overlay(job.photo, job.fitted_mask, kp.xy, kp.confidence > 0, r.projected_keypoints, job.inputs.mask)
 

@@ -221,6 +221,76 @@ def test_fit_panel(small_scene, test_model_path):
     assert "1.2 px" in labels and "0.970" in labels and "640×480 px" in labels
 
 
+def _project_by_hand(doc, model):
+    """(model keypoints (N, 3), their pixels by the issue's formula applied to fit.json's camera)."""
+    cam = doc["camera"]
+    pts, _weight, _ = model_points(model, "coco17")
+    X = pts.positions(evaluate_body(model, Params.from_dict(doc["params"])))
+    M = np.asarray(cam["matrix_world"])
+    pc = (np.linalg.inv(M) @ np.column_stack([X, np.ones(len(X))]).T).T
+    f, W, H = cam["focal_px"], cam["width"], cam["height"]
+    return X, np.stack([W / 2 + f * pc[:, 0] / -pc[:, 2], H / 2 - f * pc[:, 1] / -pc[:, 2]], axis=1)
+
+
+def _check_projection_formula(doc, model, kp_file, uv, rel=1e-3):
+    """The hand-projected fitted keypoints reproduce fit.json's keypoint_error_px against the file's keypoints."""
+    _pts, weight, _ = model_points(model, "coco17")
+    t = np.asarray(json.loads(Path(kp_file).read_text())["keypoints"]).reshape(-1, 3)
+    vis = (t[:, 2] > 0) & (weight > 0)
+    err = np.linalg.norm(uv[vis] - t[vis, :2], axis=1).mean()
+    assert abs(err - doc["keypoint_error_px"]) < max(1e-3, rel * err)
+
+
+def test_headless_fit_of_a_huge_photo(small_scene, test_model_path, tmp_path):
+    """A 4096² photo and mask (small PNGs: flat colours) are fitted at the working size in bounded memory (the
+    whole photo used to be decoded as floats and every mask rendered at full size: ~2.5 GB here, 11 GB for a
+    10000² PNG of 97 KB), and fit.json's camera is the photo's own, exact under the projection formula."""
+    import OpenImageIO as oiio
+
+    k = 16
+    N = SIZE * k
+    photo, mask = tmp_path / "huge.png", tmp_path / "huge_mask.png"
+    for path, small in ((photo, images.read_image(_files(small_scene)[0])), (mask, small_scene.mask[:, :, None])):
+        rows = np.repeat((np.asarray(small, dtype=np.float32) * 255).astype(np.uint8), k, axis=1)
+        out = oiio.ImageOutput.create(str(path))
+        out.open(str(path), oiio.ImageSpec(N, N, rows.shape[2], "uint8"))
+        for y in range(SIZE):
+            out.write_scanlines(y * k, (y + 1) * k, 0, np.repeat(rows[y : y + 1], k, axis=0))
+        out.close()
+    t = np.asarray(small_scene.keypoints.to_dict()["keypoints"]).reshape(-1, 3)
+    t[:, :2] = (t[:, :2] - SIZE / 2) * k + N / 2
+    kp = tmp_path / "huge_kp.json"
+    kp.write_text(json.dumps({"format": "coco17", "keypoints": t.reshape(-1).tolist()}))
+    out = tmp_path / "out"
+    wrapper = (
+        "import resource, runpy, sys\n"
+        "sys.argv = sys.argv[1:]\n"
+        "try:\n    runpy.run_path(sys.argv[0], run_name='__main__')\n"
+        "except SystemExit as e:\n    code = e.code\n"
+        "print('PEAK_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)\n"
+        "sys.exit(code)\n"
+    )
+    args = [str(photo), "--out", str(out), "--mask", str(mask), "--keypoints", str(kp), "--model", test_model_path]
+    args += ["--focal-px", str(small_scene.camera.focal_px * k)]
+    proc = subprocess.run(
+        [sys.executable, "-c", wrapper, str(ROOT / "headless" / "fit_image.py"), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert f"fitted at 1024×1024 px (the photo is {N}×{N} px)" in proc.stdout
+    peak = int(proc.stdout.rsplit("PEAK_MB", 1)[1].split()[0])
+    assert peak < 1500, peak  # the issue's RAM goal; ~0.97 GB measured (was ~2.8 GB)
+    doc = json.loads((out / "fit.json").read_text())
+    assert (doc["camera"]["width"], doc["camera"]["height"]) == (N, N) and doc["mask_iou"] > 0.85
+    assert doc["camera"]["focal_px"] == pytest.approx(small_scene.camera.focal_px * k)
+    _X, uv = _project_by_hand(doc, load_model(test_model_path))
+    _check_projection_formula(doc, load_model(test_model_path), kp, uv)
+    assert images.image_size(out / "overlay.png") == (1024, 1024)  # drawn at the size the fit ran at
+
+
 def test_headless_fit_image(small_scene, test_model_path, tmp_path):
     photo, mask, kp = _files(small_scene)
     out = tmp_path / "out"
@@ -255,17 +325,10 @@ def test_headless_fit_image(small_scene, test_model_path, tmp_path):
     model = load_model(test_model_path)
     assert doc["model"]["name"] == model.name and doc["model"]["fingerprint"]
     # the projection formula of the issue, applied by hand to the written camera
-    pts, weight, _ = model_points(model, "coco17")
-    X = pts.positions(evaluate_body(model, Params.from_dict(doc["params"])))
+    X, uv = _project_by_hand(doc, model)
     M = np.asarray(cam["matrix_world"])
-    pc = (np.linalg.inv(M) @ np.column_stack([X, np.ones(len(X))]).T).T
     f, W, H = cam["focal_px"], cam["width"], cam["height"]
-    uv = np.stack([W / 2 + f * pc[:, 0] / -pc[:, 2], H / 2 - f * pc[:, 1] / -pc[:, 2]], axis=1)
-    target = json.loads(Path(kp).read_text())["keypoints"]
-    t = np.asarray(target).reshape(-1, 3)
-    vis = (t[:, 2] > 0) & (weight > 0)
-    err = np.linalg.norm(uv[vis] - t[vis, :2], axis=1).mean()
-    assert abs(err - doc["keypoint_error_px"]) < 1e-3
+    _check_projection_formula(doc, model, kp, uv)
     ov = images.read_image(out / "overlay.png")
     assert ov.shape == (SIZE, SIZE, 3)
     assert (np.abs(ov - images.read_image(photo)).sum(axis=2) > 0.1).sum() > 100  # something is drawn

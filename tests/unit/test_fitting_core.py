@@ -196,6 +196,11 @@ def _inputs(model, seed=3, size=256, **kw):
         ("nan_focal", errors.FocalLengthError),
         ("mask_size", errors.FitMaskError),
         ("empty_mask", errors.FitMaskError),
+        ("full_mask", errors.FitMaskError),  # the photo given as the mask: no outline (was a raw IndexError)
+        ("tiny_focal", errors.FocalLengthError),  # 1e-9 px "converged" to a 34 px error
+        ("huge_focal", errors.FocalLengthError),  # 1e12 px "converged" to a 2e9 px error
+        ("string_focal", errors.FocalLengthError),  # was a raw TypeError
+        ("bool_focal", errors.FocalLengthError),  # True was a 1 px focal
     ],
 )
 def test_bad_fit_inputs_raise_typed_errors(case, error):
@@ -215,10 +220,21 @@ def test_bad_fit_inputs_raise_typed_errors(case, error):
         inp.focal_px = float("nan")
     elif case == "mask_size":
         inp.mask = np.ones((10, 12), dtype=bool)
+    elif case == "full_mask":
+        inp.mask = np.ones((256, 256), dtype=bool)
+    elif case.endswith("_focal"):
+        inp.focal_px = {"tiny": 1e-9, "huge": 1e12, "string": "50", "bool": True}[case.split("_")[0]]
     else:
         inp.mask = np.zeros((256, 256), dtype=bool)
     with pytest.raises(error):
         fit(model, inp)
+
+
+def test_deeply_nested_keypoints_file_is_a_typed_error(tmp_path):
+    p = tmp_path / "deep.json"
+    p.write_text("[" * 100_000 + "]" * 100_000)  # the stdlib decoder recursed into a RecursionError
+    with pytest.raises(errors.KeypointFileError, match="nested too deeply"):
+        load_keypoints(p)
 
 
 # ---------------------------------------------------------------------- fitting

@@ -9,13 +9,28 @@
 in ``atlas_addon.fit.render``); without it (or without a mask) the surface shape stays at the prior.
 """
 
-from .camera import SENSOR_MM, Camera, default_camera_matrix, focal_mm_to_px, focal_px_to_mm
+from .camera import (
+    FIT_MAX_PIXELS,
+    FIT_MAX_SIDE,
+    FOCAL_MM_RANGE,
+    SENSOR_MM,
+    Camera,
+    check_focal_px,
+    default_camera_matrix,
+    focal_mm_to_px,
+    focal_px_to_mm,
+    rescale_pixels,
+    working_size,
+)
 from .keypoint_maps import FORMATS, MIN_PERSON_PX, Keypoints2D, load_keypoints, model_points, parse_keypoints
 from .metrics import pa_error_mm, procrustes
 from .points import BodyEval, BodyPoints, evaluate_body
 from .solver import FitInputs, FitProgress, FitResult, FitSettings, Renderer, fit, fit_pose_joints, iter_fit
 
 __all__ = [
+    "FIT_MAX_PIXELS",
+    "FIT_MAX_SIDE",
+    "FOCAL_MM_RANGE",
     "FORMATS",
     "MIN_PERSON_PX",
     "SENSOR_MM",
@@ -28,6 +43,7 @@ __all__ = [
     "FitSettings",
     "Keypoints2D",
     "Renderer",
+    "check_focal_px",
     "default_camera_matrix",
     "evaluate_body",
     "fit",
@@ -40,4 +56,6 @@ __all__ = [
     "pa_error_mm",
     "parse_keypoints",
     "procrustes",
+    "rescale_pixels",
+    "working_size",
 ]

@@ -14,16 +14,34 @@ In Blender: ``lens = f · 36 / max(W, H)`` mm with ``sensor_width = 36`` and ``s
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from ..errors import FocalLengthError
 from ..rotation import euler_xyz_to_matrix
 
-__all__ = ["SENSOR_MM", "Camera", "default_camera_matrix", "focal_mm_to_px", "focal_px_to_mm"]
+__all__ = [
+    "FIT_MAX_PIXELS",
+    "FIT_MAX_SIDE",
+    "FOCAL_MM_RANGE",
+    "SENSOR_MM",
+    "Camera",
+    "check_focal_px",
+    "default_camera_matrix",
+    "focal_mm_to_px",
+    "focal_px_to_mm",
+    "rescale_pixels",
+    "working_size",
+]
 
 SENSOR_MM = 36.0
+# Lenses a photo can have been taken with, on the 36 mm sensor: beyond these the solver still "converges" (a 1e-9 px
+# focal gave a 34 px keypoint error, 1e12 px one of 2e9 px) but to nothing a camera could have produced.
+FOCAL_MM_RANGE = (1.0, 5000.0)
 
 
 def focal_mm_to_px(focal_mm: float, width: int, height: int) -> float:
@@ -33,6 +51,60 @@ def focal_mm_to_px(focal_mm: float, width: int, height: int) -> float:
 
 def focal_px_to_mm(focal_px: float, width: int, height: int) -> float:
     return float(focal_px) * SENSOR_MM / max(int(width), int(height))
+
+
+def check_focal_px(focal_px: Any, width: int | None = None, height: int | None = None) -> float:
+    """``focal_px`` as a float, or :class:`FocalLengthError` naming the problem: not a real number (a string, a
+    bool), not finite, not positive, or (with the image size) a lens outside :data:`FOCAL_MM_RANGE`."""
+    if isinstance(focal_px, bool) or not isinstance(focal_px, numbers.Real):
+        raise FocalLengthError(f"focal length must be a number of pixels, got {focal_px!r}")
+    f = float(focal_px)
+    if not (math.isfinite(f) and f > 0):
+        raise FocalLengthError(f"focal length must be a positive number of pixels, got {focal_px!r}")
+    if width is not None and height is not None:
+        lo, hi = (focal_mm_to_px(mm, width, height) for mm in FOCAL_MM_RANGE)
+        if not lo <= f <= hi:
+            raise FocalLengthError(
+                f"focal length {f:g} px is a {focal_px_to_mm(f, width, height):.3g} mm lens on a 36 mm sensor for "
+                f"this {width}×{height} px image; expected {FOCAL_MM_RANGE[0]:g}–{FOCAL_MM_RANGE[1]:g} mm "
+                f"({lo:.1f}–{hi:.0f} px)"
+            )
+    return f
+
+
+# The fit works on the photo scaled down to this longer side. Its pixel-unit settings (robust σ, outline sampling)
+# are tuned at 512 px; at full phone resolution (12 MP) the silhouette stage fitted worse (IoU 0.96 -> 0.87 at
+# 3072²), took 10× longer and a 97 KB PNG declaring 10000×10000 px took 11 GB. The camera that comes out is the same
+# lens at the photo's own resolution (:func:`rescale_pixels`, :meth:`Camera.rescaled`): projection is exact under it.
+FIT_MAX_SIDE = 1024
+FIT_MAX_PIXELS = 4096 * 4096  # a tiny person in a huge photo keeps >= min_person_px only up to this working size
+
+
+def working_size(
+    width: int, height: int, person_px: float | None = None, min_person_px: float = 0.0, max_side: int = FIT_MAX_SIDE
+) -> tuple[int, int]:
+    """The (width, height) a ``width``×``height`` photo is fitted at: its longer side scaled down to ``max_side``,
+    but never so far that a person ``person_px`` tall gets shorter than ``min_person_px`` (nor above the photo's
+    own size or :data:`FIT_MAX_PIXELS`)."""
+    width, height = int(width), int(height)
+    longest = max(width, height)
+    scale = min(1.0, max_side / longest)
+    if person_px is not None and person_px > 0 and min_person_px > 0:
+        scale = min(1.0, max(scale, min_person_px / person_px))
+    scale = min(scale, (FIT_MAX_PIXELS / (width * height)) ** 0.5)
+    if scale >= 1.0:
+        return width, height
+    return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def rescale_pixels(xy: np.ndarray, src_size: tuple[int, int], dst_size: tuple[int, int]) -> np.ndarray:
+    """Pixel positions (N, 2) of a ``src_size`` image in the same photo at ``dst_size`` (W, H): the scale of the
+    longer side about the image centres, which is what the camera's focal length scales by (the principal point
+    is the centre): projecting with :meth:`Camera.rescaled` gives exactly these positions."""
+    s = max(dst_size) / max(src_size)
+    c0 = np.array([src_size[0], src_size[1]], dtype=np.float64) / 2
+    c1 = np.array([dst_size[0], dst_size[1]], dtype=np.float64) / 2
+    return (np.asarray(xy, dtype=np.float64) - c0) * s + c1
 
 
 def default_camera_matrix() -> np.ndarray:
@@ -58,6 +130,11 @@ class Camera:
         self.width = int(self.width)
         self.height = int(self.height)
         self.matrix_world = np.asarray(self.matrix_world, dtype=np.float64).reshape(4, 4)
+
+    def rescaled(self, width: int, height: int) -> Camera:
+        """The same lens and pose for the photo at another resolution (focal × the longer sides' ratio)."""
+        s = max(int(width), int(height)) / max(self.width, self.height)
+        return Camera(self.focal_px * s, width, height, self.matrix_world.copy())
 
     # -------------------------------------------------------------- transforms
     @property

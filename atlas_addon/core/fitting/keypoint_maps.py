@@ -35,6 +35,7 @@ from ..errors import (
     NoVisibleKeypointsError,
     PersonTooSmallError,
 )
+from .camera import rescale_pixels
 from .points import BodyPoints
 
 __all__ = [
@@ -333,6 +334,11 @@ class Keypoints2D:
         x0, y0, x1, y1 = self.bbox()
         return max(y1 - y0, x1 - x0)
 
+    def rescaled(self, src_size: tuple[int, int], dst_size: tuple[int, int]) -> Keypoints2D:
+        """The same keypoints in the photo at another resolution (:func:`camera.rescale_pixels`)."""
+        xy = rescale_pixels(self.xy, src_size, dst_size)
+        return Keypoints2D(self.format, xy, self.confidence.copy(), list(self.notes))
+
     def to_dict(self) -> dict[str, Any]:
         flat = np.column_stack([self.xy, self.confidence]).reshape(-1)
         return {"format": self.format, "keypoints": [float(v) for v in flat]}
@@ -464,6 +470,8 @@ def load_keypoints(path: str | Path, image_size: tuple[int, int] | None = None) 
         if path.stat().st_size > 64 * 1024 * 1024:
             raise KeypointFileError(f"keypoints file is too large: {path}")
         data = json.loads(path.read_text(encoding="utf-8"))
+    except RecursionError:  # e.g. 100,000 nested brackets: the stdlib decoder recurses once per level
+        raise KeypointFileError(f"keypoints file {path.name} is nested too deeply to be a keypoints file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise KeypointFileError(f"keypoints file {path.name} is not valid JSON: {exc}") from None
     return parse_keypoints(data, image_size=image_size)

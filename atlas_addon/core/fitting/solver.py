@@ -27,16 +27,16 @@ import math
 import re
 import time
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from ..errors import FitMaskError, FocalLengthError
+from ..errors import FitMaskError
 from ..params import Params
 from ..rotation import axis_angle_to_matrix, euler_xyz_to_matrix, matrix_to_euler_xyz
 from .blas import single_threaded_blas
-from .camera import Camera, default_camera_matrix, focal_mm_to_px
+from .camera import Camera, check_focal_px, default_camera_matrix, focal_mm_to_px, rescale_pixels
 from .keypoint_maps import TORSO, Keypoints2D, model_points, validate_keypoints
 from .points import BodyPoints, evaluate_body
 from .silhouette import Outline, iou, mask_outline, nearest, surface_outline
@@ -139,6 +139,24 @@ class FitResult:
     history: list[dict[str, Any]] = field(default_factory=list)
     fitted_mask: np.ndarray | None = None  # (H, W) bool: the renderer's final mask (set by the add-on)
     applied_to: Any = None  # the Blender armature the fit was written to (set by the add-on)
+
+    def rescaled(self, width: int, height: int) -> FitResult:
+        """The result in the pixels of the photo at another resolution: camera (same lens and pose), target and
+        projected keypoints, keypoint error. ``mask_iou`` and ``fitted_mask`` stay those of the working size
+        the fit ran at (the mask's shape says which)."""
+        src = (self.camera.width, self.camera.height)
+        dst = (int(width), int(height))
+        if src == dst:
+            return self
+        s = max(dst) / max(src)
+        return replace(
+            self,
+            camera=self.camera.rescaled(*dst),
+            keypoint_error_px=float(self.keypoint_error_px) * s,
+            projected_keypoints=rescale_pixels(self.projected_keypoints, src, dst),
+            target=self.target.rescaled(src, dst),
+            notes=list(self.notes),
+        )
 
     def to_json(self, model) -> dict[str, Any]:
         """The ``fit.json`` document (schema in docs/fitting.md)."""
@@ -255,8 +273,8 @@ class _Fitter:
         self.notes: list[str] = list(inputs.keypoints.notes)
         kp = inputs.keypoints
         validate_keypoints(kp, (inputs.width, inputs.height))
-        if inputs.focal_px is not None and not (math.isfinite(inputs.focal_px) and inputs.focal_px > 0):
-            raise FocalLengthError(f"focal length must be a positive number of pixels, got {inputs.focal_px!r}")
+        if inputs.focal_px is not None:
+            check_focal_px(inputs.focal_px, inputs.width, inputs.height)
         if inputs.mask is not None:
             m = np.asarray(inputs.mask)
             if m.shape != (inputs.height, inputs.width):
@@ -265,6 +283,8 @@ class _Fitter:
                 )
             if not m.any():
                 raise FitMaskError("the mask is empty (no non-zero pixel)")
+            if m.all():  # no inside/outside pixel pair: no outline to fit (the photo given as its own mask?)
+                raise FitMaskError("the mask covers the whole image, so it has no outline: is it a person mask?")
         self.pose_joints = fit_pose_joints(model)
         expr = np.zeros(model.num_expression) if inputs.expression is None else inputs.expression
         self.base = Params(expression=expr).resolved(model)
