@@ -11,6 +11,9 @@ character (:class:`~atlas_addon.anim.state.RigState`). Correctives are baked by 
 
 from __future__ import annotations
 
+import numbers
+import os
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -32,6 +35,8 @@ log = get_logger(__name__)
 __all__ = ["RATES", "BvhImportOptions", "BvhImportResult", "BvhImporter", "import_bvh"]
 
 RATES = ("RESAMPLE", "FRAMES", "SET_SCENE")
+AXES = ("AUTO", "Y", "Z")
+MAX_FRAME = 1_048_574  # Blender's MAXFRAME: keys beyond it can never be played or rendered
 TEMP_SCENE = "ATLAS_bvh_import"
 PLACEMENT_KEY = "atlas_placement"  # action custom property: the character's transform the motion is relative to
 
@@ -124,9 +129,16 @@ class _TempArmature:
     armature moves to a private scene so sampling it never evaluates the user's scene. Selection,
     active object and mode are restored; everything the importer created is removed on close."""
 
-    def __init__(self, context, path: str):
+    def __init__(self, context, path: str, encoding: str = "utf-8"):
         self.scene = None
         self.objects: list = []
+        self.utf8_copy: Path | None = None
+        if encoding != "utf-8":  # Blender's importer reads UTF-8 only: give it the same text as UTF-8
+            fd, tmp_name = tempfile.mkstemp(prefix="atlas_bvh_", suffix=".bvh")
+            os.close(fd)
+            self.utf8_copy = Path(tmp_name)
+            self.utf8_copy.write_text(Path(path).read_bytes().decode(encoding), encoding="utf-8")
+            path = str(self.utf8_copy)
         self.data_before = {k: set(getattr(bpy.data, k)) for k in ("objects", "armatures", "actions")}
         vl = context.view_layer
         active = vl.objects.active
@@ -150,7 +162,9 @@ class _TempArmature:
                 )
         except Exception as exc:  # noqa: BLE001 - the bundled importer raises anything on odd files
             self.close()
-            raise MotionError(f"Blender's BVH importer failed on {Path(path).name}: {exc}") from None
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+            why = lines[-1] if lines else type(exc).__name__  # the exception line, not the whole traceback
+            raise MotionError(f"Blender's BVH importer failed on {Path(path).name}: {why}") from None
         finally:
             for o in vl.objects:
                 o.select_set(o in selected)
@@ -193,6 +207,9 @@ class _TempArmature:
         return rot, pos
 
     def close(self) -> None:
+        if self.utf8_copy is not None:
+            self.utf8_copy.unlink(missing_ok=True)
+            self.utf8_copy = None
         for o in [o for o in bpy.data.objects if o not in self.data_before["objects"]]:
             bpy.data.objects.remove(o, do_unlink=True)
         for kind in ("armatures", "actions"):
@@ -216,6 +233,42 @@ def _placement(rig) -> np.ndarray:
     return np.array(rig.matrix_basis, dtype=np.float64)
 
 
+def _checked(opts: BvhImportOptions) -> BvhImportOptions:
+    """The options validated before anything is read: a typed :class:`MotionError` naming the option (a bad
+    rate, axes, frame range or unit used to surface as a raw ValueError, or as NaN root motion for unit=NaN)."""
+    if opts.rate not in RATES:
+        raise MotionError(f"rate must be one of {', '.join(RATES)}, not {opts.rate!r}")
+    if isinstance(opts.axes, str):
+        if opts.axes.upper() not in AXES:
+            raise MotionError(f"axes must be {', '.join(AXES)} or a 3×3 rotation, not {opts.axes!r}")
+    else:
+        try:
+            m = np.asarray(opts.axes, dtype=np.float64).reshape(3, 3)
+        except (TypeError, ValueError):
+            raise MotionError(f"axes must be {', '.join(AXES)} or a 3×3 rotation, not {opts.axes!r}") from None
+        if not (np.isfinite(m).all() and np.allclose(m @ m.T, np.eye(3), atol=1e-6) and np.linalg.det(m) > 0):
+            raise MotionError("axes: the 3×3 matrix is not a rotation")
+    if opts.unit is not None and (
+        isinstance(opts.unit, bool) or not isinstance(opts.unit, numbers.Real) or not 0 < float(opts.unit) < 1e6
+    ):
+        raise MotionError(f"unit (metres per BVH unit) must be a positive number, not {opts.unit!r}")
+    if opts.source_frames is not None:
+        try:
+            if isinstance(opts.source_frames, (str, bytes)) or len(opts.source_frames) != 2:
+                raise ValueError
+            first, last = (int(v) for v in opts.source_frames)
+        except (TypeError, ValueError, OverflowError):
+            raise MotionError(f"frames must be (first, last) BVH frame numbers, not {opts.source_frames!r}") from None
+        opts.source_frames = (first, last)
+    try:
+        opts.frame_start = int(opts.frame_start)
+    except (TypeError, ValueError, OverflowError):
+        raise MotionError(f"frame_start must be a frame number, not {opts.frame_start!r}") from None
+    if not -MAX_FRAME <= opts.frame_start <= MAX_FRAME:
+        raise MotionError(f"frame_start {opts.frame_start} is outside Blender's frames ±{MAX_FRAME}")
+    return opts
+
+
 class BvhImporter:
     """One import, run step by step (:meth:`steps`, for the modal operator) or at once (:meth:`run`).
 
@@ -227,9 +280,7 @@ class BvhImporter:
         if self.rig is None:
             raise AtlasError(f"'{getattr(rig, 'name', rig)}' is not an ATLAS character")
         self.path = str(Path(path).expanduser())
-        self.options = options or BvhImportOptions()
-        if self.options.rate not in RATES:
-            raise ValueError(f"rate must be one of {', '.join(RATES)}, not {self.options.rate!r}")
+        self.options = _checked(options or BvhImportOptions())
         self.context = context or bpy.context
         self.result = BvhImportResult(self.path)
 
@@ -259,13 +310,23 @@ class BvhImporter:
                 f"map '{resolution.map_name}' names joints the model does not have: "
                 + ", ".join(resolution.missing_targets)
             )
-        first, last = (1, bvh.num_frames) if opts.source_frames is None else map(int, opts.source_frames)
+        first, last = (1, bvh.num_frames) if opts.source_frames is None else opts.source_frames
         if not 1 <= first <= last <= bvh.num_frames:
             raise MotionError(f"frame range {first}..{last} is outside the file's 1..{bvh.num_frames}")
+        scene_fps = scene.render.fps / scene.render.fps_base
+        target_fps = bvh.fps if opts.rate == "SET_SCENE" else scene_fps
+        out_frames = rt.num_sample_times(last - first + 1, bvh.fps, target_fps, opts.rate == "RESAMPLE")
+        if opts.frame_start + out_frames - 1 > MAX_FRAME:  # e.g. "Frame Time: 1000000" resampled to 24 fps
+            raise MotionError(
+                f"the motion would fill {out_frames:,} scene frames from frame {opts.frame_start} "
+                f"at {target_fps:g} fps "
+                f"({last - first + 1} BVH frames at {bvh.fps:.6g} fps), beyond Blender's last frame {MAX_FRAME:,}: "
+                "check the file's Frame Time or import with rate='FRAMES'"
+            )
         res.timings["read"] = time.perf_counter() - t0
         yield 0.05, "read"
         t = time.perf_counter()
-        tmp = _TempArmature(self.context, self.path)
+        tmp = _TempArmature(self.context, self.path, bvh.encoding)
         state = None
         done = False
         try:
@@ -296,14 +357,13 @@ class BvhImporter:
         plan = rt.plan_retarget(
             model, params, source, resolution, opts.scale_root, opts.unit, opts.axes, first_frame_positions=pos[0]
         )
-        scene_fps = scene.render.fps / scene.render.fps_base
-        if opts.rate == "SET_SCENE":
-            target_fps = bvh.fps
-        else:
-            target_fps = scene_fps
         times = rt.sample_times(n, bvh.fps, target_fps, 0, n - 1, resample_rate=opts.rate == "RESAMPLE")
         rot2, pos2 = rt.resample(rot, pos, times)
         out = rt.retarget(plan, rot2, pos2)
+        if not (np.isfinite(out.pose).all() and np.isfinite(out.root_offset).all()):
+            raise MotionError(
+                f"{Path(self.path).name}: the retargeted motion is not finite (absurd values in the file?)"
+            )
         res.timings["retarget"] = time.perf_counter() - t
         yield 0.8, "retargeted"
         t = time.perf_counter()

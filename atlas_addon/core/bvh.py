@@ -30,9 +30,22 @@ import numpy as np
 
 from .errors import BvhFormatError
 
-__all__ = ["MAX_BVH_BYTES", "BvhFile", "BvhJoint", "bvh_forward", "parse_bvh", "read_bvh"]
+__all__ = [
+    "MAX_ABS_VALUE",
+    "MAX_BVH_BYTES",
+    "MIN_FRAME_TIME",
+    "BvhFile",
+    "BvhJoint",
+    "bvh_forward",
+    "parse_bvh",
+    "read_bvh",
+]
 
 MAX_BVH_BYTES = 512 * 1024 * 1024  # refuse larger files before reading them (a 100k-frame CMU clip is ~60 MB)
+# Finite but absurd: 1e300 in a channel made the retargeted root motion NaN. 1e9 is 2.8 million turns, or 10,000 km
+# in centimetres; nothing real comes close.
+MAX_ABS_VALUE = 1e9
+MIN_FRAME_TIME = 1e-6
 CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 _CHANNEL_LOOKUP = {c.lower(): c for c in CHANNEL_NAMES}
 
@@ -63,6 +76,7 @@ class BvhFile:
     frame_time: float  # seconds, as written (6 decimals in most files: 1/30 reads as 0.033333)
     motion: np.ndarray  # (F, C) float64, degrees for rotations, file units for positions
     warnings: list[str] = field(default_factory=list)
+    encoding: str = "utf-8"  # of the file's bytes ("latin-1" when they are not UTF-8: names in old files)
 
     @property
     def names(self) -> list[str]:
@@ -115,6 +129,8 @@ def _float(path: str, tok: str, lineno: int, what: str) -> float:
         _fail(path, f"{what}: {tok!r} is not a number", lineno)
     if not math.isfinite(v):
         _fail(path, f"{what}: {tok!r} is not finite", lineno)
+    if abs(v) > MAX_ABS_VALUE:
+        _fail(path, f"{what}: {tok!r} is larger than {MAX_ABS_VALUE:g} in magnitude", lineno)
     return v
 
 
@@ -133,10 +149,12 @@ def read_bvh(path: str | Path, max_bytes: int = MAX_BVH_BYTES) -> BvhFile:
     if b"\x00" in raw:
         _fail(name, "binary data (NUL bytes): not a BVH text file")
     try:
-        text = raw.decode("utf-8")
+        text, encoding = raw.decode("utf-8"), "utf-8"
     except UnicodeDecodeError:
-        text = raw.decode("latin-1")  # joint names in old files; the grammar itself is ASCII
-    return parse_bvh(text, name)
+        text, encoding = raw.decode("latin-1"), "latin-1"  # joint names in old files; the grammar itself is ASCII
+    bvh = parse_bvh(text, name)
+    bvh.encoding = encoding
+    return bvh
 
 
 def parse_bvh(text: str, path: str = "<bvh>") -> BvhFile:
@@ -268,6 +286,8 @@ def parse_bvh(text: str, path: str = "<bvh>") -> BvhFile:
     frame_time = _float(path, t[2], n, "Frame Time")
     if not frame_time > 0.0:
         _fail(path, f"Frame Time {t[2]} must be positive", n)
+    if frame_time < MIN_FRAME_TIME:  # 1e-300 s made the frame rate infinite
+        _fail(path, f"Frame Time {t[2]} is shorter than {MIN_FRAME_TIME:g} s (over a million frames per second)", n)
     pos += 1
     rows = toks[pos:]
     if len(rows) < nframes:
@@ -289,6 +309,9 @@ def parse_bvh(text: str, path: str = "<bvh>") -> BvhFile:
     if not np.isfinite(motion).all():
         bad = int(np.nonzero(~np.isfinite(motion).all(axis=1))[0][0])
         _fail(path, "a frame value is not finite", rows[bad][0])
+    if motion.size and np.abs(motion).max() > MAX_ABS_VALUE:
+        bad = int(np.nonzero((np.abs(motion) > MAX_ABS_VALUE).any(axis=1))[0][0])
+        _fail(path, f"a frame value is larger than {MAX_ABS_VALUE:g} in magnitude", rows[bad][0])
     return BvhFile(path, joints, frame_time, motion.reshape(nframes, channel_count), warnings)
 
 

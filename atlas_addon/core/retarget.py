@@ -774,11 +774,24 @@ def sample_times(
     last = num_frames - 1 if last is None else last
     if not 0 <= first <= last < num_frames:
         raise ValueError(f"frame range {first + 1}..{last + 1} is outside the source's 1..{num_frames}")
+    n = num_sample_times(last - first + 1, source_fps, target_fps, resample_rate)
+    ratio = source_fps / target_fps
+    if n == last - first + 1 and (not resample_rate or abs(ratio - 1.0) < SAME_RATE):
+        return np.arange(first, last + 1, dtype=np.float64)
+    return np.minimum(first + ratio * np.arange(n, dtype=np.float64), float(last))
+
+
+def num_sample_times(num_frames: int, source_fps: float, target_fps: float, resample_rate: bool = True) -> int:
+    """How many target frames :func:`sample_times` gives for ``num_frames`` source frames (no allocation: a
+    hostile frame time is refused on this number).
+
+    A last target frame within 1/1000 of a frame of the source's end counts: ``Frame Time: 0.033333`` (six
+    decimals) is 30.0003 fps, and without the tolerance a 30 fps clip resampled to 24 fps lost its last frame.
+    """
     ratio = source_fps / target_fps
     if not resample_rate or abs(ratio - 1.0) < SAME_RATE:
-        return np.arange(first, last + 1, dtype=np.float64)
-    n = math.floor((last - first) / ratio + 1e-9) + 1
-    return first + ratio * np.arange(n, dtype=np.float64)
+        return int(num_frames)
+    return math.floor((num_frames - 1) / ratio + 1e-3) + 1
 
 
 def matrices_to_quats(m: np.ndarray) -> np.ndarray:

@@ -324,6 +324,59 @@ def test_bad_files_leave_the_scene_untouched(test_model_path, tmodel, tmp_path, 
     assert _scene_state(rig) == before
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        (dict(rate="FAST"), "rate must be one of"),  # raw ValueError before
+        (dict(axes="Q"), "axes must be"),  # raw ValueError before
+        (dict(axes=np.zeros((3, 3))), "not a rotation"),
+        (dict(unit=float("nan"), scale_root=False), "unit"),  # NaN root motion reached Blender before
+        (dict(unit=-1.0, scale_root=False), "unit"),
+        (dict(frames="12"), "frames must be"),  # read as (1, 2) before
+        (dict(frames="1-3"), "frames must be"),  # raw ValueError before
+        (dict(frame_start=2_000_000), "outside Blender's frames"),  # keys past MAXFRAME before
+        (dict(frame_time=1e6), "beyond Blender's last frame"),  # 120M frames: MemoryError after 12 s, 4 GB
+        (dict(frame_time=1e-300), "Frame Time"),  # an infinite frame rate
+        (dict(value=1e300), "larger than"),  # NaN root motion before
+    ],
+)
+def test_bad_options_and_absurd_values_are_typed_and_change_nothing(test_model_path, tmodel, tmp_path, kwargs, needle):
+    from atlas_addon.core.errors import MotionError
+
+    kwargs = dict(kwargs)
+    frame_time = kwargs.pop("frame_time", None)
+    tposed_source(tmodel, tmp_path / "ok.bvh", frames=4)
+    path = tmp_path / "ok.bvh"
+    if frame_time is not None:
+        path.write_text(path.read_text().replace("Frame Time: 0.033333", f"Frame Time: {frame_time!r}"))
+    if "value" in kwargs:
+        lines = path.read_text().split("\n")
+        row = lines.index("MOTION") + 3
+        lines[row] = " ".join([repr(kwargs.pop("value"))] * len(lines[row].split()))
+        path.write_text("\n".join(lines))
+    rig = api.create_human(bpy.context, model=test_model_path)
+    before = _scene_state(rig)
+    with pytest.raises(MotionError, match=needle):
+        api.import_bvh(rig, path, bake=False, **kwargs)
+    assert _scene_state(rig) == before
+
+
+def test_latin1_names_and_the_last_frame_when_resampling(test_model_path, tmodel, tmp_path):
+    """A file whose names are Latin-1 (old files) imports (Blender's importer reads UTF-8 only and used to fail
+    with a whole traceback in the message); a 30 fps clip written with six decimals (0.033333 s) resampled to
+    24 fps keeps its last frame (6 frames = 0.1667 s -> 5 frames at 24 fps, was 4)."""
+    tposed_source(tmodel, tmp_path / "a.bvh", frames=6)
+    text = (tmp_path / "a.bvh").read_text().replace("LeftArm", "LeftArmé")
+    (tmp_path / "latin1.bvh").write_bytes(text.encode("latin-1"))
+    jmap = {k: (v + "é" if v == "LeftArm" else v) for k, v in CMU_TEST_NAMES.items()}
+    rig = api.create_human(bpy.context, model=test_model_path)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    r = api.import_bvh(rig, tmp_path / "latin1.bvh", mapping={"joints": jmap}, bake=False)
+    assert r.mapped["shoulder_l"] == "LeftArmé" and (r.frame_start, r.frame_end) == (1, 5)
+    assert not list(tmp_path.glob("atlas_bvh_*"))
+
+
 def test_bad_map_and_missing_file(test_model_path, tmp_path):
     rig = api.create_human(bpy.context, model=test_model_path)
     before = _scene_state(rig)
