@@ -406,7 +406,7 @@ def load_params_sequence(
 def save_params_sequence(armature, path, frame_start: int, frame_end: int, identity: bool = True) -> ParamsSequence:
     """Write the character's parameters at every frame of ``frame_start..frame_end`` to a sequence
     file (.npz or .json by suffix); returns the sequence written."""
-    return anim_sequence.save_params_sequence(_rig(armature), path, int(frame_start), int(frame_end), identity)
+    return anim_sequence.save_params_sequence(_rig(armature), path, frame_start, frame_end, identity)
 
 
 # ------------------------------------------------------------------ health and clean-up

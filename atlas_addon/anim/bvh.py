@@ -28,7 +28,7 @@ from ..core import bvh as core_bvh
 from ..core import retarget as rt
 from ..core.errors import AtlasError, MotionError
 from ..log import get_logger
-from .state import RigState
+from .state import MAX_FRAME, RigState
 
 log = get_logger(__name__)
 
@@ -36,7 +36,6 @@ __all__ = ["RATES", "BvhImportOptions", "BvhImportResult", "BvhImporter", "impor
 
 RATES = ("RESAMPLE", "FRAMES", "SET_SCENE")
 AXES = ("AUTO", "Y", "Z")
-MAX_FRAME = 1_048_574  # Blender's MAXFRAME: keys beyond it can never be played or rendered
 TEMP_SCENE = "ATLAS_bvh_import"
 PLACEMENT_KEY = "atlas_placement"  # action custom property: the character's transform the motion is relative to
 

@@ -21,9 +21,9 @@ import numpy as np
 from .. import character
 from ..bridge import anim_io
 from ..core import ranges
-from ..core.errors import AtlasError, OutputError
+from ..core.errors import AtlasError, OutputError, SequenceFormatError
 from ..core.sequence import FIELDS, IDENTITY_FIELDS, ParamsSequence
-from .state import RigState
+from .state import RigState, check_frame_range
 
 __all__ = ["SequenceLoadResult", "load_params_sequence", "sample_params", "save_params_sequence"]
 
@@ -101,7 +101,11 @@ def load_params_sequence(
         lo_hi = _RANGES.get(name)
         if lo_hi is not None and (vec.min() < lo_hi[0] or vec.max() > lo_hi[1]):
             res.warnings.append(f"{name} values outside [{lo_hi[0]:g}, {lo_hi[1]:g}] are clamped by Blender")
-    start = seq.frame_start if frame_start is None else int(frame_start)
+    try:
+        start = seq.frame_start if frame_start is None else int(frame_start)
+    except (TypeError, ValueError, OverflowError):
+        raise SequenceFormatError("frame_start", f"must be a frame number, got {frame_start!r}") from None
+    check_frame_range(start, seq.num_frames, lambda msg: SequenceFormatError("frame_start", msg))
     frames = start + np.arange(seq.num_frames, dtype=np.float64)
     state = RigState.capture(rig, scene)
     done = False
@@ -203,6 +207,13 @@ def save_params_sequence(
         raise OutputError(f"{path}: a parameter sequence is written as .npz or .json")
     if not path.parent.is_dir():
         raise OutputError(f"{path.parent}: no such folder")
+    try:
+        frame_start, frame_end = int(frame_start), int(frame_end)
+    except (TypeError, ValueError, OverflowError):
+        raise OutputError(f"frame range {frame_start!r}..{frame_end!r}: frames must be numbers") from None
+    if frame_end >= frame_start:  # (an empty range is refused by sample_params)
+        # frames past MAX_FRAME evaluate clamped (-2,000,000..2 sampled for 6 minutes into a file of wrong frames)
+        check_frame_range(frame_start, frame_end - frame_start + 1, OutputError)
     scene = (context or bpy.context).scene
     model = character.model_for(rig)
     frames = sample_params(rig, frame_start, frame_end, context)

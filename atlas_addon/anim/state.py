@@ -10,9 +10,20 @@ import numpy as np
 
 from ..bridge import armature_io
 
-__all__ = ["RigState"]
+__all__ = ["MAX_FRAME", "RigState", "check_frame_range"]
+
+MAX_FRAME = 1_048_574  # Blender's MAXFRAME: keys beyond it can never be played or rendered
 
 _COLLECTIONS = ("shape", "expression", "skeleton", "attributes")
+
+
+def check_frame_range(first: int, count: int, error) -> None:
+    """Raise ``error(message)`` when frames ``first .. first + count - 1`` leave Blender's ±MAX_FRAME."""
+    last = first + count - 1
+    if not (first >= -MAX_FRAME and last <= MAX_FRAME):
+        raise error(
+            f"frames {first:,}..{last:,} ({count:,} frames) are outside Blender's frames -{MAX_FRAME:,}..{MAX_FRAME:,}"
+        )
 
 
 @dataclass

@@ -33,14 +33,18 @@ from .errors import ModelFormatError, SequenceFormatError, SequenceModelMismatch
 from .params import Params
 from .rigplan import rig_fingerprint
 
-__all__ = ["FIELDS", "SEQUENCE_FORMAT", "ParamsSequence", "float32_text"]
+__all__ = ["FIELDS", "MAX_JSON_BYTES", "SEQUENCE_FORMAT", "ParamsSequence", "float32_text"]
 
 SEQUENCE_FORMAT = "atlas-params-sequence"
 SEQUENCE_VERSION = 1
 FIELDS = tuple(f.name for f in fields(Params))  # shape, expression, skeleton, skeletal_attributes, pose, ...
 IDENTITY_FIELDS = ("shape", "skeleton", "skeletal_attributes")
 MAX_FILE_BYTES = 1 << 30  # 1 GiB: ~1.3 M frames of a 77-joint pose
+# JSON is parsed into Python objects first: ~35 bytes of memory per byte of file (a 22 MB file took 770 MB), so a
+# 1 GiB JSON needed ~35 GB. 64 MiB (~24,000 frames of a 77-joint pose) stays near 2 GB; longer sequences use .npz.
+MAX_JSON_BYTES = 64 << 20
 MAX_FRAMES = 10_000_000
+MIN_FPS, MAX_FPS = 1e-3, 1e6  # frame rates a sequence can be played at (a "1e300 fps" file is a broken file)
 
 
 def _row_ndim(name: str) -> int:
@@ -94,11 +98,14 @@ class ParamsSequence:
 
     # ------------------------------------------------------------------ structure
     def validate(self) -> None:
-        if not isinstance(self.num_frames, int | np.integer) or not 1 <= int(self.num_frames) <= MAX_FRAMES:
+        bad = isinstance(self.num_frames, bool) or not isinstance(self.num_frames, int | np.integer)
+        if bad or not 1 <= int(self.num_frames) <= MAX_FRAMES:
             raise SequenceFormatError("num_frames", f"must be an integer in 1..{MAX_FRAMES}, got {self.num_frames!r}")
         self.num_frames = int(self.num_frames)
-        if not isinstance(self.fps, int | float) or not math.isfinite(self.fps) or self.fps <= 0:
+        if isinstance(self.fps, bool) or not isinstance(self.fps, int | float) or not math.isfinite(self.fps):
             raise SequenceFormatError("fps", f"must be a positive number, got {self.fps!r}")
+        if not MIN_FPS <= self.fps <= MAX_FPS:
+            raise SequenceFormatError("fps", f"must be between {MIN_FPS:g} and {MAX_FPS:g}, got {self.fps!r}")
         self.fps = float(self.fps)
         if isinstance(self.frame_start, bool) or not isinstance(self.frame_start, int | np.integer):
             raise SequenceFormatError("frame_start", f"must be an integer, got {self.frame_start!r}")
@@ -263,6 +270,10 @@ class ParamsSequence:
         if size > MAX_FILE_BYTES:
             raise SequenceFormatError("<file>", f"{path.name} is larger than {MAX_FILE_BYTES >> 20} MiB")
         if path.suffix.lower() == ".json":
+            if size > MAX_JSON_BYTES:
+                raise SequenceFormatError(
+                    "<file>", f"{path.name} is larger than {MAX_JSON_BYTES >> 20} MiB: write long sequences as .npz"
+                )
             return cls._load_json(path)
         return cls._load_npz(path)
 
@@ -272,7 +283,7 @@ class ParamsSequence:
             raise SequenceFormatError("<file>", "the header must be a JSON object")
         if head.get("format") != SEQUENCE_FORMAT:
             raise SequenceFormatError("format", f"is {head.get('format')!r}, expected {SEQUENCE_FORMAT!r}")
-        if head.get("version") != SEQUENCE_VERSION:
+        if isinstance(head.get("version"), bool) or head.get("version") != SEQUENCE_VERSION:
             raise SequenceFormatError("version", f"{head.get('version')!r} is not supported ({SEQUENCE_VERSION})")
         model = head.get("model", {})
         if not isinstance(model, dict):
@@ -305,6 +316,8 @@ class ParamsSequence:
     def _load_json(cls, path: Path) -> ParamsSequence:
         try:
             head = json.loads(path.read_text(encoding="utf-8"))
+        except RecursionError:  # 100,000 nested brackets: the stdlib decoder recurses once per level
+            raise SequenceFormatError("<file>", f"{path.name} is nested too deeply to be a sequence") from None
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise SequenceFormatError("<file>", f"{path.name} is not valid JSON ({exc})") from None
         if not isinstance(head, dict):
@@ -317,8 +330,11 @@ class ParamsSequence:
             if name not in FIELDS:
                 raise SequenceFormatError(name, f"unknown field (fields: {', '.join(FIELDS)})")
             try:
-                a = np.array(v, dtype=np.float64)
-            except (ValueError, TypeError):
+                a = np.array(v)
+                if a.dtype.kind not in "fiu":  # strings, booleans, objects (ragged lists)
+                    raise ValueError
+                a = a.astype(np.float64)
+            except (ValueError, TypeError, OverflowError):
                 raise SequenceFormatError(name, "is not a rectangular array of numbers") from None
             data[name] = a.astype(np.float32)
         return cls._from_header(head, data)
@@ -361,6 +377,8 @@ class ParamsSequence:
             raise SequenceFormatError("metadata", "missing, or not a 0-d string holding JSON")
         try:
             head = json.loads(str(meta[()]))
+        except RecursionError:
+            raise SequenceFormatError("metadata", "nested too deeply") from None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise SequenceFormatError("metadata", f"not valid JSON ({exc})") from None
         return cls._from_header(head, arrays)

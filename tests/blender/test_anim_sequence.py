@@ -115,6 +115,29 @@ def test_wrong_model_and_bad_files_leave_the_character_alone(test_model_path, rn
     assert api.load_params_sequence(rig, tmp_path / "twin.npz", allow_other_model=True).frame_end == 6
 
 
+def test_frames_outside_blenders_range_are_refused(test_model_path, rng, tmp_path):
+    """A sequence starting at frame 1e12 failed inside Blender with a raw ValueError; 2 M frames from frame 1 were
+    keyed past Blender's last frame; saving -2,000,000..2 sampled clamped frames for 6 minutes."""
+    model = load_model(test_model_path)
+    rig = api.create_human(bpy.context, model=test_model_path)
+    seq = _sequence(model, rng)
+    seq.frame_start = 10**12
+    seq.save(tmp_path / "far.npz")
+    before = _state(rig)
+    with pytest.raises(SequenceFormatError, match="outside Blender's frames"):
+        api.load_params_sequence(rig, tmp_path / "far.npz")
+    with pytest.raises(SequenceFormatError, match="outside Blender's frames"):
+        api.load_params_sequence(rig, tmp_path / "far.npz", frame_start=1_048_572)  # 4 frames: the last one past
+    with pytest.raises(SequenceFormatError, match="frame_start"):
+        api.load_params_sequence(rig, tmp_path / "far.npz", frame_start="a")
+    assert _state(rig) == before
+    with pytest.raises(OutputError, match="outside Blender's frames"):
+        api.save_params_sequence(rig, tmp_path / "s.npz", -2_000_000, 2)
+    with pytest.raises(OutputError, match="must be numbers"):
+        api.save_params_sequence(rig, tmp_path / "s.npz", "a", 2)
+    assert not (tmp_path / "s.npz").exists()
+
+
 def test_unwritable_outputs(test_model_path, tmp_path):
     rig = api.create_human(bpy.context, model=test_model_path)
     (tmp_path / "file").write_text("x")

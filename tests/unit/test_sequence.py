@@ -102,6 +102,9 @@ def test_model_checks(model, tmp_path):
         (dict(num_frames=2, fields={"shape": np.zeros((2, 2, 2))}), "dimensions"),
         (dict(num_frames=2, fields={"global_translation": np.zeros((2, 2))}), "3 entries"),
         (dict(num_frames=1, fields={"shape": [np.nan]}), "NaN"),
+        (dict(num_frames=2, fps=True, fields={"pose": np.zeros((18, 3))}), "fps"),  # was 1 fps
+        (dict(num_frames=2, fps=1e300, fields={"pose": np.zeros((18, 3))}), "fps"),
+        (dict(num_frames=True, fields={"pose": np.zeros((18, 3))}), "num_frames"),
     ],
 )
 def test_structure_errors(kwargs, needle):
@@ -167,3 +170,29 @@ def test_bad_files(model, tmp_path):
         ParamsSequence.load(tmp_path / "decl.json")
     with pytest.raises(SequenceFormatError, match="file type"):
         good.save(tmp_path / "s.txt")
+
+
+def test_hostile_json_is_refused_with_typed_errors(model, tmp_path):
+    """Deep nesting was a raw RecursionError; booleans and a version of True passed as numbers; a JSON file up to
+    1 GiB was parsed (~35 bytes of memory per byte): JSON is limited to MAX_JSON_BYTES, .npz takes the rest."""
+    from atlas_addon.core.sequence import MAX_JSON_BYTES
+
+    good = ParamsSequence.from_frames(_frames(model, 2), model, 30.0)
+    good.save(tmp_path / "ok.json")
+    doc = json.loads((tmp_path / "ok.json").read_text())
+    (tmp_path / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(SequenceFormatError, match="nested too deeply"):
+        ParamsSequence.load(tmp_path / "deep.json")
+    bools = json.loads(json.dumps(doc))
+    bools["fields"]["global_translation"] = [[True, False, True]] * 2
+    (tmp_path / "bools.json").write_text(json.dumps(bools))
+    with pytest.raises(SequenceFormatError, match="rectangular array of numbers"):
+        ParamsSequence.load(tmp_path / "bools.json")
+    version = dict(doc, version=True)
+    (tmp_path / "version.json").write_text(json.dumps(version))
+    with pytest.raises(SequenceFormatError, match="version"):
+        ParamsSequence.load(tmp_path / "version.json")
+    with open(tmp_path / "big.json", "wb") as fh:  # sparse: the size is refused before reading
+        fh.truncate(MAX_JSON_BYTES + 1)
+    with pytest.raises(SequenceFormatError, match=r"\.npz"):
+        ParamsSequence.load(tmp_path / "big.json")
