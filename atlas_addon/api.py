@@ -16,6 +16,7 @@ Every function takes the character's armature object (the mesh works too: its ri
 
 from __future__ import annotations
 
+import numbers
 from pathlib import Path
 
 import bpy
@@ -471,6 +472,9 @@ def set_measurements(armature, unit: str = "cm", hold=None, **targets):
     if scale is None:
         raise ParamsError(f"unit must be 'cm', 'm' or 'mm', got {unit!r}")
     rig = _rig(armature)
+    for k, v in targets.items():  # None, "180", 1j, arrays: a ParamsError, not float()'s TypeError
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            raise ParamsError(f"{k}: target must be a number, got {v!r}")
     return rig_measure.solve(rig, {k: float(v) * scale for k, v in targets.items()}, hold=hold)
 
 

@@ -308,7 +308,14 @@ def hand_pose_from_coefficients(model, side: str, coefficients) -> np.ndarray:
     if basis is None:
         raise ValueError(f"model '{model.name}' has no hand-pose basis (format block hand_pca_*)")
     joints, mean, comps = basis
-    c = np.asarray(coefficients, dtype=np.float64).reshape(-1)
+    try:
+        c = np.asarray(coefficients, dtype=np.float64)
+    except (TypeError, ValueError):  # a dict, strings, ragged lists
+        raise ValueError(f"hand-basis coefficients must be numbers, got {coefficients!r}") from None
+    if c.ndim != 1:  # None became one NaN coefficient, [[1, 2], [3, 4]] four
+        raise ValueError(f"hand-basis coefficients must be a flat list of numbers, got {coefficients!r}")
+    if not np.isfinite(c).all():  # NaN reached the finger bones: a non-finite mesh
+        raise ValueError("hand-basis coefficients must be finite")
     if c.size > comps.shape[0]:
         raise ValueError(f"{c.size} coefficients for a {comps.shape[0]}-component hand basis")
     pose = np.zeros((model.num_joints, 3))

@@ -29,7 +29,11 @@ MAX_INFLUENCES = 8
 
 def normalize_name(model, name: str | None) -> str:
     """ "" for the full mesh (None, "", "full"), else a LOD name of the model; ValueError otherwise."""
-    if name is None or name == "" or name.lower() == "full":
+    if name is None:
+        return FULL
+    if not isinstance(name, str):  # set_lod(rig, 3) was a raw AttributeError
+        raise ValueError(f"a level of detail is named by a string, got {name!r} (levels: {', '.join(model.lod_names)})")
+    if name == "" or name.lower() == "full":
         return FULL
     if name not in model.lod_names:
         raise ValueError(

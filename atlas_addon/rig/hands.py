@@ -10,6 +10,8 @@ it. Only the hand's own bones are written; the rest of the pose is untouched.
 
 from __future__ import annotations
 
+import numbers
+
 import bpy
 import numpy as np
 
@@ -92,6 +94,8 @@ def apply(rig, side: str, name_or_coefficients, amount: float = 1.0, keyframe: b
     """Pose one hand: a preset name (``core.hands.PRESETS``) or basis coefficients, blended from
     the current pose by ``amount``. Returns the pose (J, 3) written. Raises AtlasError."""
     side = _side(side)
+    if keyframe and frame is not None and (isinstance(frame, bool) or not isinstance(frame, numbers.Real)):
+        raise AtlasError(f"frame must be a frame number, got {frame!r}")  # before any bone is written
     model = character.model_for(rig)
     p = character.get_params(rig, model)
     try:

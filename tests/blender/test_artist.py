@@ -151,6 +151,30 @@ def test_hand_presets_write_bones_and_correctives_follow(body_path, body_model):
     np.testing.assert_allclose(q.pose[j], 0.5 * (p.pose[j] + rel[j]), atol=1e-5)
 
 
+def test_bad_hand_and_measurement_arguments_change_nothing(body_path):
+    """NaN / None coefficients gave a non-finite mesh; a bad keyframe ``frame`` raised a TypeError after the bones
+    were written; ``set_measurements(height=None)`` and ``set_lod(rig, 3)`` raised raw TypeError / AttributeError."""
+    from atlas_addon.core.errors import AtlasError
+
+    rig = api.create_human(bpy.context, model=body_path)
+    before = api.get_params(rig)
+    actions = len(bpy.data.actions)
+    for args, kwargs in [
+        (("left", [float("nan")]), {}),
+        (("left", None), {}),
+        (("left", "fist"), {"key": True, "frame": "x"}),
+    ]:
+        with pytest.raises(AtlasError):
+            api.hand_pose(rig, *args, **kwargs)
+    for value in (None, "180", 1.8):  # 1.8 "cm": metres typed as centimetres
+        with pytest.raises(ParamsError, match=r"(?i)height"):
+            api.set_measurements(rig, height=value)
+    with pytest.raises(AtlasError, match="named by a string"):
+        api.set_lod(rig, 3)
+    assert api.get_params(rig).allclose(before, atol=0) and len(bpy.data.actions) == actions
+    assert np.isfinite(api.evaluated_vertices(rig)).all() and api.lod(rig) == ""
+
+
 def test_hand_sliders_and_keys(body_path, body_model):
     model = body_model
     rig = api.create_human(bpy.context, model=body_path)

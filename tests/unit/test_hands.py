@@ -145,6 +145,17 @@ def test_basis(body, basis):
     assert all(np.array_equal(arrays[k], again[k]) for k in arrays)
 
 
+def test_bad_coefficients_are_refused(body, basis):
+    """NaN coefficients reached the finger bones (a non-finite mesh); None was one NaN coefficient, a 2-D list four,
+    a dict a raw TypeError."""
+    model = _with_basis(body, basis[0])
+    for bad in ([np.nan], [np.inf], None, [[1.0, 2.0], [3.0, 4.0]], {"a": 1}, ["a"]):
+        with pytest.raises(ValueError, match="coefficients"):
+            H.hand_pose_from_coefficients(model, "left", bad)
+        with pytest.raises(ValueError, match="coefficients"):
+            H.apply_hand_pose(model, Params(), "left", bad)
+
+
 def _with_basis(body, arrays):
     from atlas_addon.core.model import Model
 

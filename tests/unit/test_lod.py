@@ -94,3 +94,12 @@ def test_map_offsets_dtype():
     out = L.map_offsets(idx, w, x)
     assert out.dtype == np.float32
     np.testing.assert_allclose(out[0], 0.5 * x[0] + 0.25 * x[1] + 0.25 * x[2])
+
+
+def test_normalize_name(any_model):
+    assert L.normalize_name(any_model, None) == L.normalize_name(any_model, "") == L.normalize_name(any_model, "FULL")
+    for bad in (3, 1.5, ["notoes"]):  # a raw AttributeError before
+        with pytest.raises(ValueError, match="named by a string"):
+            L.normalize_name(any_model, bad)
+    with pytest.raises(ValueError, match="no level of detail"):
+        L.normalize_name(any_model, "decimated_99")

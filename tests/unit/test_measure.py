@@ -263,6 +263,12 @@ def test_solver_rejects_bad_targets(model):
         solve_measurements(model, Params(), {"height": float("nan")})
     with pytest.raises(ParamsError):
         solve_measurements(model, Params(), {"underbust": 0.8})  # the test model cannot measure it
+    # typing errors, not targets: chased to the prior's end ("OK") or raw TypeErrors before
+    for bad in (1e-11, 0.018, None, "1.8", True, 1.8 + 1j, np.array([1.8, 1.7])):
+        with pytest.raises(ParamsError, match=r"(?i)height"):
+            solve_measurements(model, Params(), {"height": bad})
+    with pytest.raises(ParamsError, match="everything"):  # a string is one name, not its letters
+        solve_measurements(model, Params(), {"height": 1.8}, hold="everything")
 
 
 def _reachable_sample(model, seed):

@@ -25,6 +25,7 @@ box corners would give absurd bodies (every latent at its extreme in the same di
 
 from __future__ import annotations
 
+import numbers
 import time
 from dataclasses import dataclass, field
 
@@ -186,6 +187,10 @@ def measurement_ranges(measurer: Measurer, bound: float = 3.0) -> dict[str, tupl
     return out
 
 
+# Plausible targets (m): a height of 1e-9 cm or 1.8 "cm" (metres typed into centimetres) is a typing error to report,
+# not a target to chase to the end of the prior range.
+MIN_TARGET_M, MAX_TARGET_M = 0.05, 5.0
+
 _RANGES = caches.model_cache("measurement_ranges", "each measurement's prior range (m) per model and bound")
 
 
@@ -196,9 +201,14 @@ def _validate_targets(measurer: Measurer, targets: dict[str, float]) -> dict[str
             raise ParamsError(f"unknown measurement {name!r} (known: {', '.join(defs.MEASUREMENT_NAMES)})")
         if name not in measurer.names:
             raise ParamsError(f"the model '{measurer.model.name}' cannot measure {defs.label(name)!r}")
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):  # None, "180", 1j, arrays, True
+            raise ParamsError(f"{defs.label(name)}: target must be a number, got {value!r}")
         v = float(value)
-        if not np.isfinite(v) or v <= 0.0 or v > 5.0:
-            raise ParamsError(f"{defs.label(name)}: target {v!r} m is not a plausible body measurement")
+        if not np.isfinite(v) or not MIN_TARGET_M <= v <= MAX_TARGET_M:
+            raise ParamsError(
+                f"{defs.label(name)}: target {v!r} m is not a plausible body measurement "
+                f"({MIN_TARGET_M * 100:g} cm – {MAX_TARGET_M:g} m)"
+            )
         out[name] = v
     return out
 
@@ -212,7 +222,7 @@ def _hold_names(hold, measurer: Measurer, targets) -> set[str]:
         kind = hold[:-1]
         names = {n for n in measurer.names if defs.unit_kind(n) == kind}
     else:
-        names = set(hold)
+        names = {hold} if isinstance(hold, str) else set(hold)  # one name, not its letters
         unknown = names - set(measurer.names)
         if unknown:
             raise ParamsError(f"cannot hold unknown measurement(s): {', '.join(sorted(unknown))}")
