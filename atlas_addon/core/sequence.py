@@ -368,8 +368,8 @@ class ParamsSequence:
                     stream.finish()
                     arr = np.frombuffer(buf, dtype=header.dtype, count=math.prod(header.shape))
                     arrays[key] = arr.reshape(header.shape, order="F" if header.fortran_order else "C")
-        except ModelFormatError as exc:  # the archive / .npy layer names the member
-            raise SequenceFormatError(exc.key, exc.problem) from None
+        except ModelFormatError as exc:  # the archive / .npy layer names the member (its words are the model's)
+            raise SequenceFormatError(exc.key, exc.problem.replace("model file", "sequence file")) from None
         except OSError as exc:
             raise SequenceFormatError("<file>", f"cannot read {path.name} ({exc.strerror or exc})") from None
         meta = arrays.pop("metadata", None)
