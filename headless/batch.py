@@ -167,7 +167,7 @@ def check_output(out: Path) -> None:
 
 def make_settings(args) -> Settings:
     from atlas_addon.core import load_model
-    from atlas_addon.core.errors import MotionError
+    from atlas_addon.core.errors import MotionError, ParamsError
     from atlas_addon.core.retarget import get_map
     from atlas_addon.core.rigplan import rig_fingerprint
 
@@ -180,6 +180,8 @@ def make_settings(args) -> Settings:
         motions.append({"file": p.name, "sha256": _sha256(p)})
     if args.map:
         get_map(args.map)  # an unknown map name or a bad JSON map: JointMapError before any item runs
+    if args.identities == "presets" and not model.preset_names:  # every item failed with a raw ValueError
+        raise ParamsError(f"--identities presets: the model '{model.name}' has no presets (use random or mean)")
     return Settings(
         count=args.count,
         identities=args.identities,

@@ -56,3 +56,17 @@ def test_bad_ray_address_is_a_message_not_a_traceback(tmp_path, capsys):
     pytest.importorskip("ray")
     assert batch.main(["--out", str(tmp_path / "b"), "--count", "1", "--ray", "bogus://nowhere"]) == 2
     assert "--ray bogus://nowhere: cannot start or join Ray" in capsys.readouterr().out
+
+
+def test_presets_of_a_model_without_presets_exit_2(tmp_path, capsys):
+    from atlas_addon.core.model import Model
+    from atlas_addon.core.testing import make_test_model
+
+    full = make_test_model()
+    arrays = {k: v for k, v in full.arrays.items() if not k.startswith("preset_")}
+    meta = {k: v for k, v in full.metadata.items() if k != "preset_names"}
+    path = tmp_path / "nopresets.npz"
+    Model.from_arrays(arrays, meta).save(path)
+    out = tmp_path / "b"
+    assert batch.main(["--out", str(out), "--count", "2", "--model", str(path), "--identities", "presets"]) == 2
+    assert "has no presets" in capsys.readouterr().out and not out.exists()
