@@ -139,8 +139,14 @@ def overlay_image(job: FitJob) -> np.ndarray:
 
 
 def _camera_object(rig, scene) -> bpy.types.Object:
+    """The character's own fit camera, or a new one. A camera another character also points at (Shift+D copies
+    the pointer) is not reused: fitting the copy would move the original's camera off its photo."""
     cam = rig.atlas.fit.camera if rig is not None else None
-    if cam is None or cam.type != "CAMERA" or cam.name not in bpy.data.objects:
+    shared = cam is not None and any(
+        o is not rig and o.type == "ARMATURE" and character.is_rig(o) and o.atlas.fit.camera == cam
+        for o in bpy.data.objects
+    )
+    if cam is None or shared or cam.type != "CAMERA" or cam.name not in bpy.data.objects:
         data = bpy.data.cameras.new(CAMERA_NAME)
         cam = bpy.data.objects.new(CAMERA_NAME, data)
         coll = rig.users_collection[0] if rig is not None and rig.users_collection else scene.collection

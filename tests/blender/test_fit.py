@@ -131,6 +131,28 @@ def test_fit_existing_character_keeps_expression_and_fingers(small_scene, test_m
     assert model.num_joints == q.pose.shape[0]
 
 
+def test_fitting_a_duplicate_leaves_the_originals_camera_alone(small_scene, test_model_path):
+    """Shift+D copies the character's pointer to its ATLAS_fit_camera: fitting the copy used to move the original's
+    camera (which then no longer matched the original's photo)."""
+    rig = api.create_human(bpy.context, model=test_model_path)
+    photo, _mask, kp = _files(small_scene)
+    fast = FitSettings(headings=2, pose_iterations=(4, 4, 4), limb_flips=False, use_mask=False)
+    f = small_scene.camera.focal_px
+    api.fit_image(rig, photo, None, kp, focal_px=f, settings=fast)
+    cam = rig.atlas.fit.camera
+    before = (np.array(cam.matrix_world), cam.data.lens)
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o in (rig, character.body_of(rig)))
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.duplicate_move()
+    copy = next(o for o in bpy.context.selected_objects if character.is_rig(o))
+    assert copy is not rig and copy.atlas.fit.camera == cam  # the pointer was copied
+    api.fit_image(copy, photo, None, kp, focal_px=2 * f, settings=fast)
+    assert copy.atlas.fit.camera != cam and copy.atlas.fit.camera.data.lens == pytest.approx(2 * before[1])
+    assert rig.atlas.fit.camera == cam and cam.data.lens == pytest.approx(before[1])
+    np.testing.assert_allclose(np.array(cam.matrix_world), before[0], atol=1e-6)
+
+
 def test_operator_completes_in_background(small_scene, test_model_path):
     rig = api.create_human(bpy.context, model=test_model_path)
     photo, mask, kp = _files(small_scene)
