@@ -39,9 +39,12 @@ def _stats(samples: list[float]) -> str:
 
 
 class _Layout:
+    """A UILayout stand-in that accepts every call: each returns another layout (sub-layouts such as grid_flow,
+    operator properties that the panel then sets, ...), so new panels never break the benchmark."""
+
     def __getattr__(self, name):
         def call(*a, **k):
-            return _Layout() if name in ("row", "column", "box", "split") else SimpleNamespace()
+            return _Layout()
 
         return call
 

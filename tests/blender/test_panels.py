@@ -158,3 +158,21 @@ def test_panels_survive_a_missing_model(test_model_path, tmp_path):
         _draw(cls, ctx)  # never raises
     main = _draw(PANEL_CLASSES[0], ctx)
     assert any("Model not available" in t for t in main.labels())
+
+
+def test_the_rig_benchmarks_layout_stub_draws_every_panel(default_body_path):
+    """``benchmarks/blender_rig.py`` (the README's "create a human" figure) times panel redraws with its own layout
+    stub; the artist panels' grid_flow().operator() crashed it with an AttributeError."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_rig", Path(__file__).resolve().parents[2] / "benchmarks" / "blender_rig.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rig = api.create_human(bpy.context, model=default_body_path)
+    ctx = SimpleNamespace(active_object=rig, scene=bpy.context.scene, view_layer=bpy.context.view_layer)
+    for cls in PANEL_CLASSES:
+        if not hasattr(cls, "poll") or cls.poll(ctx):
+            cls.draw(SimpleNamespace(layout=bench._Layout()), ctx)
