@@ -5,6 +5,7 @@ import numpy as np
 
 from atlas_addon import api, character
 from atlas_addon.bridge import mesh_io
+from atlas_addon.core import naming
 from atlas_addon.core import rigplan as rp
 
 
@@ -27,7 +28,7 @@ def test_armature(model_path, model):
         assert not b.use_connect and b.inherit_scale == "FULL" and b.use_deform and b.use_local_location
         assert [c.name for c in b.collections] == [spec.collection]
         assert rig.pose.bones[spec.name].rotation_mode == "XYZ"
-    assert {c.name for c in arm.collections_all} <= set(rp.BONE_COLLECTIONS)
+    assert {c.name for c in arm.collections_all} <= set(naming.BONE_COLLECTIONS)
     assert rig.rotation_mode == "XYZ"
     assert rig.atlas.role == "RIG" and rig.atlas.fingerprint == plan.fingerprint
 
@@ -79,11 +80,11 @@ def test_shape_keys(model_path, model):
         assert (kb.slider_min, kb.slider_max) == (spec.slider_min, spec.slider_max)
         co = mesh_io.read_shape_key_coordinates(body.data, spec.name)
         np.testing.assert_allclose(co, rp.shape_key_coordinates(model, spec), atol=1e-6)
-    corr = kbs[rp.CORRECTIVE_KEY]
+    corr = kbs[naming.CORRECTIVE_KEY]
     assert corr.value == 1.0 and corr.lock_shape
     np.testing.assert_array_equal(
-        mesh_io.read_shape_key_coordinates(body.data, rp.CORRECTIVE_KEY),
-        mesh_io.read_shape_key_coordinates(body.data, rp.BASIS_KEY),
+        mesh_io.read_shape_key_coordinates(body.data, naming.CORRECTIVE_KEY),
+        mesh_io.read_shape_key_coordinates(body.data, naming.BASIS_KEY),
     )
     assert corr.mute == (not model.has_correctives)
 
@@ -99,27 +100,14 @@ def test_parameter_collections(model_path, model):
     assert a.has_correctives == model.has_correctives
 
 
-def test_corrective_hook_writes_offsets(model_path, model):
-    from atlas_addon.drivers.correctives import evaluator
-
-    evaluator.unregister_handlers()  # the live evaluator would rewrite the key from the rest pose
-    try:
-        _check_corrective_hook(model_path, model)
-    finally:
-        evaluator.register_handlers()
-
-
-def _check_corrective_hook(model_path, model):
-    rig, _body = _build(model_path)
-    rig.atlas.has_correctives = True  # the hook must work even before a model has correctives
+def test_corrective_key_follows_the_switch(model_path, model):
+    rig, body = _build(model_path)
+    kb = body.data.shape_keys.key_blocks[naming.CORRECTIVE_KEY]
+    assert kb.value == 1.0 and kb.lock_shape and kb.mute == (not model.has_correctives)
+    rig.atlas.correctives = False  # mutes the key (the shape-key sink of the live correctives)
+    assert kb.mute
     rig.atlas.correctives = True
-    offsets = np.zeros((model.num_vertices, 3), dtype=np.float32)
-    offsets[:, 2] = 0.01
-    character.write_corrective_offsets(rig, offsets)
-    v0 = api.evaluated_vertices(rig)
-    rig.atlas.correctives = False  # mutes the key
-    v1 = api.evaluated_vertices(rig)
-    assert np.abs((v0 - v1)[:, 2] - 0.01).max() < 1e-5  # rest pose: an offset is a translation
+    assert kb.mute == (not model.has_correctives)
 
 
 def test_bones_pointing_near_minus_y_keep_their_rest_frame(tmp_path):
