@@ -27,7 +27,7 @@ from .core import Model, Params, default_model_path, posing
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.kinds import CorrectiveTarget, Role
 from .core.measure import Measurements, measure
-from .drivers import duplicates
+from .drivers import identity
 from .drivers.correctives import bake, evaluator
 from .drivers.correctives import sink as corrective_sink
 from .rig import builder, repair
@@ -95,12 +95,13 @@ def _resolve(model) -> tuple[Model, str]:
 
 
 def _rig(obj):
-    """The character of ``obj``. A linked duplicate (Alt+D) is made a character of its own first
-    (the UI does it from a timer; scripts get it here, before anything reads or writes it)."""
+    """The character of ``obj``, made whole first: a character saved by an older add-on is migrated,
+    a linked duplicate (Alt+D) becomes a character of its own, a copy (Shift+D) gets its own identity
+    stage (the UI does it from a timer; scripts get it here, before anything reads or writes it)."""
     rig = character.rig_of(obj)
     if rig is None:
         raise AtlasError(f"'{getattr(obj, 'name', obj)}' is not an ATLAS character")
-    duplicates.make_independent(rig)
+    identity.ensure_character(rig)
     return rig
 
 
@@ -315,11 +316,13 @@ def repair_character(armature) -> list[str]:
 
 
 def remove_character(armature) -> int:
-    """Delete a character: its armature, body, corrective helper and their data (other objects
-    parented to it are kept). Returns the number of datablocks removed."""
+    """Delete a character: its armature, body, identity stage, corrective helper and their data
+    (other objects parented to it are kept). Returns the number of datablocks removed."""
     rig = _rig(armature)
-    objs = [rig, *[c for c in rig.children if c.atlas.role in (Role.BODY, Role.HELPER)]]
-    data = [o.data for o in objs if o.data is not None]
+    objs = [rig, *[c for c in rig.children if c.atlas.role in (Role.BODY, Role.HELPER, Role.STAGE)]]
+    data = list(
+        {o.data.session_uid: o.data for o in objs if o.data is not None}.values()
+    )  # the stage shares the body's
     n = 0
     for o in objs:
         bpy.data.objects.remove(o)
@@ -332,6 +335,6 @@ def remove_character(armature) -> int:
 
 
 def remove_orphans() -> int:
-    """Remove what deleted characters left behind (hidden corrective helpers, their meshes, unused
-    body meshes). The UI does it after deletions and every file load does it; scripts call this."""
+    """Remove what deleted characters left behind (hidden corrective helpers and identity stages, their
+    meshes, unused body meshes). The UI does it after deletions and every file load does it; scripts call this."""
     return corrective_sink.remove_orphans()

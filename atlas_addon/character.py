@@ -1,5 +1,7 @@
 """A character = an armature object holding the parameters (``Object.atlas``, role RIG) plus its
-body mesh (child, role BODY). Helpers to find them, resolve their model and read/write parameters."""
+body mesh (child, role BODY), the hidden identity stage sharing the body's mesh (role STAGE) and
+the live-corrective helper (role HELPER). Helpers to find them, resolve their model, read/write
+parameters and apply the identity to what Blender evaluates (:func:`apply_identity`)."""
 
 from __future__ import annotations
 
@@ -9,8 +11,9 @@ import bpy
 import numpy as np
 
 from . import preferences
-from .bridge import armature_io
+from .bridge import armature_io, mesh_io
 from .core import Params, caches, load_model, naming, ranges
+from .core import identity as ident
 from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.kinds import IDENTITY_GROUPS, ParamGroup, Role
@@ -22,18 +25,21 @@ log = get_logger(__name__)
 __all__ = [
     "active_rig",
     "apply_corrective_flag",
+    "apply_identity",
     "body_of",
     "bone_order",
     "fingerprint_mismatch",
     "get_params",
     "is_rig",
     "iter_rigs",
+    "key_owner",
     "model_for",
     "preset_names_for",
     "problems",
     "reset_params",
     "resolve_model",
     "rig_of",
+    "scene_rigs",
     "set_params",
 ]
 
@@ -55,6 +61,31 @@ def rig_of(obj):
 
 def active_rig(context):
     return rig_of(getattr(context, "active_object", None))
+
+
+_SCENE_RIGS = caches.cache(
+    "scene_rigs", caches.Lifetime.BLEND, "names of the character rigs per scene session_uid (signature: data sizes)"
+)
+
+
+def scene_rigs(scene) -> list:
+    """The character rigs of a scene, cheap enough for every depsgraph update (the handlers): the
+    names are cached per scene and rescanned when objects are added, removed or renamed."""
+    key = scene.session_uid
+    sig = (scene.name, len(bpy.data.objects), len(bpy.data.armatures))
+    cached = _SCENE_RIGS.get(key)
+    if cached is None or cached[0] != sig:
+        names = [o.name for o in scene.objects if o.type == "ARMATURE" and o.atlas.role == Role.RIG]
+        cached = _SCENE_RIGS[key] = (sig, names)
+    objs = scene.objects
+    out = []
+    for n in cached[1]:
+        o = objs.get(n)
+        if o is None or o.type != "ARMATURE" or o.atlas.role != Role.RIG:
+            _SCENE_RIGS.pop(key, None)  # renamed or removed: rescan next time
+            continue
+        out.append(o)
+    return out
 
 
 def iter_rigs(scene):
@@ -262,9 +293,101 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
         rig.rotation_euler = [float(x) for x in p.global_rotation]
         rig.location = [float(x) for x in p.global_translation]
     rig.update_tag()
-    body = body_of(rig)
-    if body is not None and body.data.shape_keys is not None:
-        body.data.shape_keys.update_tag()
+    apply_identity(rig, model)
+
+
+_GROUP_COLLECTIONS = {
+    ParamGroup.SHAPE: "shape",
+    ParamGroup.EXPRESSION: "expression",
+    ParamGroup.SKELETON: "skeleton",
+    ParamGroup.ATTRIBUTES: "attributes",
+}
+#: the parameter groups :func:`apply_identity` applies (the Key's mirror, then the bone channels)
+APPLIED_GROUPS = tuple(_GROUP_COLLECTIONS)
+
+
+def identity_values(rig) -> dict[ParamGroup, np.ndarray]:
+    """The identity parameters stored on a rig (float64 of Blender's float32), by group."""
+    a = rig.atlas
+    return {g: armature_io.read_values(getattr(a, name)) for g, name in _GROUP_COLLECTIONS.items()}
+
+
+def key_owner(rig, key):
+    """The *other* character whose body mesh (and Key) ``rig``'s body uses, else None: ``rig`` is a
+    linked duplicate (Alt+D) and must not write into that Key. Alt+D copies the rig's pointer to its
+    identity stage, and the stage names its character (its parent) and shares that character's mesh:
+    a cheap test, and no ID pointer that would keep a deleted character alive."""
+    st = rig.atlas.identity_stage
+    owner = st.parent if st is not None else None
+    if owner is None or owner == rig or not is_rig(owner):
+        return None
+    other = body_of(owner)
+    if other is None or other.data.shape_keys != key:
+        return None
+    return owner
+
+
+def apply_identity(rig, model=None, groups=APPLIED_GROUPS, values=None, force: bool = False) -> bool:
+    """Make what Blender evaluates show the rig's identity parameters (docs/rig.md, "Evaluation path"):
+
+    * surface shape and expressions → the Key's mirror arrays (the shape-key drivers read them);
+    * skeleton latents and skeletal attributes → the planned pose-bone location and scale channels
+      (:class:`~atlas_addon.core.identity.BoneChannels`); other channels are left alone.
+
+    ``values`` (group → array) replaces the stored parameters (the handlers pass animated values
+    before Blender has flushed them); ``groups`` limits the work to what changed (a slider's own
+    group). Only what differs is written, and only what is written is tagged (``force`` writes and
+    tags everything). A Key another character owns (:func:`key_owner`: a linked duplicate) is never
+    written. Returns True if anything was written."""
+    model = model or model_for(rig)
+    vals = values if values is not None else identity_values(rig)
+    wrote = False
+    key_groups = [g for g in groups if g in ident.MIRROR_PROPERTIES]
+    body = body_of(rig) if key_groups else None
+    key = body.data.shape_keys if body is not None else None
+    if key is not None and key_owner(rig, key) is None:
+        key_wrote = False
+        for g in key_groups:
+            prop = ident.MIRROR_PROPERTIES[g]
+            want = np.asarray(vals[g], dtype=np.float32).astype(np.float64)
+            if not want.size:
+                continue
+            cur = mesh_io.read_id_array(key, prop)
+            if force or cur is None or cur.shape != want.shape or not np.array_equal(cur, want):
+                mesh_io.write_id_array(key, prop, want)
+                key_wrote = True
+        if key_wrote:
+            key.update_tag()
+            wrote = True
+    if ParamGroup.SKELETON in groups or ParamGroup.ATTRIBUTES in groups:
+        wrote |= _apply_bone_channels(rig, model, vals[ParamGroup.SKELETON], vals[ParamGroup.ATTRIBUTES], force)
+    return wrote
+
+
+def _apply_bone_channels(rig, model, skeleton, offsets, force: bool) -> bool:
+    plan = ident.bone_channels(model)
+    if len(rig.pose.bones) != plan.num_joints:
+        return False
+    order = bone_order(rig, model)
+    loc, scale = plan.channels(skeleton, offsets)
+    cur_loc = armature_io.read_bone_vectors(rig, "location")
+    cur_scale = armature_io.read_bone_vectors(rig, "scale")
+    new_loc = cur_loc.copy()
+    new_scale = cur_scale.copy()
+    lmask = plan.location_mask[order]
+    new_loc[lmask] = loc[order][lmask]
+    smask = plan.scale_mask[order]
+    new_scale[smask] = scale[order][smask, None]
+    wrote = False
+    if force or not np.array_equal(new_loc, cur_loc):
+        armature_io.write_bone_vectors(rig, "location", new_loc)
+        wrote = True
+    if force or not np.array_equal(new_scale, cur_scale):
+        armature_io.write_bone_vectors(rig, "scale", new_scale)
+        wrote = True
+    if wrote:
+        rig.update_tag()
+    return wrote
 
 
 def reset_params(rig, groups, subgroup: str = "", model=None) -> None:

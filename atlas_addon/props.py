@@ -4,8 +4,9 @@ Parameters are collections of float items (Blender vector properties stop at 32 
 per shape component / expression / skeleton latent / skeletal attribute, named after it, so driver
 paths are ``atlas.shape[i].value`` etc. (:data:`atlas_addon.core.driverplan.PARAM_PATHS`). Hard
 ranges equal the shape-key slider ranges so a driven key is never clamped; nothing is clamped to
-0..1. Editing a value tags the armature so its drivers (and the body's shape-key drivers)
-re-evaluate; bulk writes (``api.set_params``) tag once.
+0..1. Editing a value applies that group of the identity at once (the Key's parameter mirror or the
+pose-bone channels, :func:`atlas_addon.character.apply_identity`); bulk writes (``api.set_params``)
+apply everything once. Animated parameters are applied by :mod:`atlas_addon.drivers.identity`.
 
 Creation settings of the Create panel live on the scene (``Scene.atlas``), never on the WindowManager.
 """
@@ -23,14 +24,19 @@ from bpy.props import (
 
 from . import character
 from .core import caches, ranges
-from .core.kinds import CorrectiveTarget, Role
+from .core.identity import RIG_VERSION
+from .core.kinds import CorrectiveTarget, ParamGroup, Role
+from .drivers import identity
 from .drivers.correctives import evaluator
 
 
-def _tag_owner(self, context):
-    owner = self.id_data
-    if owner is not None:
-        owner.update_tag()
+def _applier(group: ParamGroup):
+    """Update callback of a parameter slider: apply its group of the identity (never raises)."""
+
+    def update(self, context):
+        identity.on_parameter_edit(self.id_data, group)
+
+    return update
 
 
 class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
@@ -44,7 +50,7 @@ class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
         soft_max=ranges.SHAPE_SOFT_RANGE[1],
         precision=3,
         step=10,
-        update=_tag_owner,
+        update=_applier(ParamGroup.SHAPE),
     )
 
 
@@ -59,7 +65,7 @@ class ATLAS_PG_expression_value(bpy.types.PropertyGroup):
         soft_max=ranges.EXPRESSION_RANGE[1],
         precision=3,
         step=5,
-        update=_tag_owner,
+        update=_applier(ParamGroup.EXPRESSION),
     )
 
 
@@ -74,7 +80,7 @@ class ATLAS_PG_latent_value(bpy.types.PropertyGroup):
         soft_max=ranges.LATENT_SOFT_RANGE[1],
         precision=3,
         step=10,
-        update=_tag_owner,
+        update=_applier(ParamGroup.SKELETON),
     )
 
 
@@ -90,7 +96,7 @@ class ATLAS_PG_attribute_value(bpy.types.PropertyGroup):
         soft_max=ranges.ATTRIBUTE_SOFT_RANGE[1],
         precision=3,
         step=1,
-        update=_tag_owner,
+        update=_applier(ParamGroup.ATTRIBUTES),
     )
     group: StringProperty(name="Group", description="Body region of the attribute")
     kind: StringProperty(name="Kind", description="'length' or 'scale'")
@@ -113,6 +119,7 @@ ROLE_ITEMS = [
     (Role.RIG, "Rig", "The armature of an ATLAS character (holds its parameters)"),
     (Role.BODY, "Body", "The body mesh of an ATLAS character"),
     (Role.HELPER, "Helper", "Hidden mesh holding an ATLAS character's live corrective offsets"),
+    (Role.STAGE, "Identity Stage", "Hidden object sharing an ATLAS body's mesh: blends its shape keys"),
 ]
 
 
@@ -156,6 +163,19 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
             ),
         ],
         description="Where the live pose correctives are written",
+    )
+    identity_stage: PointerProperty(
+        type=bpy.types.Object,
+        name="Identity Stage",
+        description="Hidden object sharing the body's mesh: its shape keys are blended there, once per "
+        "identity change, and the body reads the result (Geometry Nodes)",
+    )
+    rig_version: IntProperty(
+        name="Rig Version",
+        default=1,
+        min=1,
+        description=f"Layout of the character's rig ({RIG_VERSION} = this add-on's; older characters are "
+        "migrated when their file is loaded)",
     )
     corrective_helper: PointerProperty(
         type=bpy.types.Object,

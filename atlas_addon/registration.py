@@ -11,6 +11,7 @@ import bpy
 
 from . import operators, preferences, props, ui
 from .core import caches
+from .drivers import identity, migrate
 from .drivers.correctives import evaluator, sink
 from .log import get_logger, reset_log_once
 
@@ -41,21 +42,25 @@ def on_reset(*_args):
 
 @bpy.app.handlers.persistent
 def on_load_post(*_args):
-    """After a load: remove the hidden helpers of characters deleted before the file was saved (one
-    pass over the objects) and forget which character problems were reported (a new file's
-    characters are reported anew). Never raises."""
+    """After a load: migrate characters saved by an older add-on (drivers/migrate.py), remove the
+    hidden helpers and stages of characters deleted before the file was saved (one pass over the
+    objects) and forget which character problems were reported (a new file's characters are
+    reported anew). Never raises."""
     try:
         reset_log_once("health:")
         reset_log_once("body-pointer:")
+        migrate.migrate_all()
         sink.remove_orphans()
     except Exception:
-        log.exception("ATLAS orphan clean-up failed")
+        log.exception("ATLAS load clean-up failed")
 
 
 HANDLERS = (
     *((getattr(bpy.app.handlers, name), on_reset) for name in ("load_pre", "load_post", "undo_post", "redo_post")),
     (bpy.app.handlers.load_post, on_load_post),
-    # live pose correctives (atlas_addon/drivers/correctives/evaluator.py)
+    # the identity applied where pose changes do not reach (atlas_addon/drivers/identity.py), before
+    # the live pose correctives (atlas_addon/drivers/correctives/evaluator.py)
+    *((getattr(bpy.app.handlers, name), fn) for name, fn in identity.HANDLERS),
     *((getattr(bpy.app.handlers, name), fn) for name, fn in evaluator.HANDLERS),
 )
 

@@ -11,11 +11,14 @@ import numpy as np
 
 __all__ = [
     "bone_order",
+    "read_bone_vectors",
     "read_pose_matrices",
     "read_pose_rotations",
     "read_rotation_channels",
     "read_values",
+    "set_channel_locks",
     "set_rotation_mode",
+    "write_bone_vectors",
     "write_pose_rotations",
     "write_values",
 ]
@@ -93,3 +96,26 @@ def read_values(collection, prop: str = "value") -> np.ndarray:
     if len(collection):
         collection.foreach_get(prop, out)
     return out.astype(np.float64)
+
+
+def read_bone_vectors(armature: bpy.types.Object, prop: str) -> np.ndarray:
+    """(n, 3) float32 of a pose-bone vector channel (``"location"``, ``"scale"``) in bone order."""
+    n = len(armature.pose.bones)
+    buf = np.empty(n * 3, dtype=np.float32)
+    armature.pose.bones.foreach_get(prop, buf)
+    return buf.reshape(n, 3)
+
+
+def write_bone_vectors(armature: bpy.types.Object, prop: str, values: np.ndarray) -> None:
+    """(n, 3) values into a pose-bone vector channel in bone order; the caller tags the object."""
+    armature.pose.bones.foreach_set(prop, np.ascontiguousarray(values, dtype=np.float32).reshape(-1))
+
+
+def set_channel_locks(armature: bpy.types.Object, location: np.ndarray, scale: np.ndarray) -> None:
+    """Lock the transform tools out of pose-bone channels (bone order): ``location`` (n, 3) and
+    ``scale`` (n,) booleans; True locks, False leaves the lock as it is (a user's)."""
+    for pb, loc, sc in zip(armature.pose.bones, np.asarray(location, dtype=bool), np.asarray(scale, dtype=bool)):
+        if loc.any():
+            pb.lock_location = [bool(a or b) for a, b in zip(pb.lock_location, loc)]
+        if sc:
+            pb.lock_scale = (True, True, True)

@@ -17,8 +17,10 @@ __all__ = [
     "create_mesh",
     "evaluated_vertices",
     "key_points",
+    "read_id_array",
     "read_shape_key_coordinates",
     "set_vertex_groups",
+    "write_id_array",
 ]
 
 
@@ -133,3 +135,19 @@ def evaluated_vertices(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, wo
         m = np.array(ev.matrix_world, dtype=np.float64)
         x = x @ m[:3, :3].T + m[:3, 3]
     return x
+
+
+def read_id_array(idb, name: str) -> np.ndarray | None:
+    """An array custom property of a datablock (e.g. the Key's parameter mirror) as float64, or None."""
+    cur = idb.get(name)
+    if cur is None:
+        return None
+    try:
+        return np.array(cur.to_list(), dtype=np.float64)
+    except AttributeError:  # a scalar where an array belongs
+        return None
+
+
+def write_id_array(idb, name: str, values: np.ndarray) -> None:
+    """Set an array custom property (doubles); the caller tags the datablock."""
+    idb[name] = [float(x) for x in np.asarray(values, dtype=np.float64).reshape(-1)]

@@ -228,19 +228,21 @@ class CorrectiveState:
 
     ``update(pose)`` recomputes only groups whose input joints changed and patches the running
     offsets with ``P_g^T (h_new - h_old)``. When every hidden unit is zero the offsets are reset
-    to exact zeros, so the rest pose always gives exactly zero correctives.
+    to exact zeros, so the rest pose always gives exactly zero correctives. The hidden activations
+    are one flat array (``hidden_flat``); ``hidden[g]`` are views of it, so the batched path (most
+    groups changed: playback) compares and replaces them in one operation.
     """
 
     def __init__(self, net: CorrectiveNetwork):
         self.net = net
-        self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
-        self.reset()
-
-    def reset(self) -> None:
-        """Back to the rest pose (features zero; hidden units at their bias activation)."""
-        net = self.net
         self.features = np.zeros((net.feature_joints.size, 6))
-        self.hidden = [np.maximum(g.b1, 0.0) if g.b1.any() else np.zeros(g.b1.size) for g in net.groups]
+        self._starts = np.concatenate([[0], np.cumsum([g.w2.shape[0] for g in net.groups])]).astype(np.int64)
+        self.hidden_flat = np.zeros(int(self._starts[-1]))
+        self.hidden = [self.hidden_flat[self._starts[g] : self._starts[g + 1]] for g in range(len(net.groups))]
+        for g, grp in enumerate(net.groups):
+            if grp.b1.any():
+                self.hidden[g][:] = np.maximum(grp.b1, 0.0)
+        self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
         self.last_groups_recomputed = 0
         self.last_changed = False
         self._rebuild()
@@ -251,6 +253,9 @@ class CorrectiveState:
             h = self.hidden[g]
             if h.any():
                 self.delta[grp.vertices] += (h.astype(np.float32) @ grp.w2).reshape(-1, 3)
+
+    def reset(self) -> None:
+        self.__init__(self.net)
 
     def update(
         self,
@@ -265,12 +270,7 @@ class CorrectiveState:
         joint counts as changed only if one of its features moved by more than ``tolerance``
         (0 = any change). Returns True when ``delta`` changed."""
         net = self.net
-        if rotations is not None:
-            feats = net.features_from_rotations(rotations)
-        elif pose is not None:
-            feats = net.features(pose)
-        else:
-            raise ValueError("CorrectiveState.update needs a pose or rotations")
+        feats = net.features(pose) if rotations is None else net.features_from_rotations(rotations)
         if epsilon > 0.0:
             feats[np.abs(feats) <= epsilon] = 0.0
         if tolerance > 0.0:
@@ -282,15 +282,15 @@ class CorrectiveState:
         if changed_inputs.size == 0:
             return False
         self.features[changed_inputs] = feats[changed_inputs]
-        groups = sorted({g for i in changed_inputs for g in net.groups_of_input[int(i)]})
-        if len(groups) > max(8, len(net.groups) // 4):  # most groups touched: one batched pass is faster
+        # many joints moved (playback): skip the group bookkeeping, one batched pass
+        many = changed_inputs.size > len(net.groups_of_input) // 4
+        groups = [] if many else sorted({g for i in changed_inputs for g in net.groups_of_input[int(i)]})
+        if many or len(groups) > max(8, len(net.groups) // 4):  # most groups touched: batched is faster
             h_all = net.hidden_all(self.features)
-            starts = np.cumsum([0] + [grp.w2.shape[0] for grp in net.groups])
-            new_hidden = [h_all[starts[g] : starts[g + 1]] for g in range(len(net.groups))]
-            changed = any(not np.array_equal(a, b) for a, b in zip(new_hidden, self.hidden))
-            self.last_groups_recomputed = len(groups)
+            self.last_groups_recomputed = len(net.groups) if many else len(groups)
+            changed = not np.array_equal(h_all, self.hidden_flat)
             if changed:
-                self.hidden = new_hidden
+                self.hidden_flat[:] = h_all
                 self.delta = net.offsets_from_hidden(h_all) if h_all.any() else np.zeros_like(self.delta)
             self.last_changed = changed
             return changed
@@ -304,9 +304,9 @@ class CorrectiveState:
                 continue
             grp = net.groups[g]
             self.delta[grp.vertices] += (diff.astype(np.float32) @ grp.w2).reshape(-1, 3)
-            self.hidden[g] = h_new
+            h_old[:] = h_new
             any_delta = True
-        if any_delta and not any(h.any() for h in self.hidden):
+        if any_delta and not self.hidden_flat.any():
             self.delta[:] = 0.0
         self.last_changed = any_delta
         return any_delta

@@ -37,35 +37,29 @@ class KeyKind(StrEnum):
     """What a planned shape key holds (``ShapeKeySpec.kind``)."""
 
     BASIS = "basis"  # the template surface
-    SHAPE = "shape"  # one surface shape component (driven by ``atlas.shape[i]``)
-    EXPRESSION = "expression"  # one expression (driven by ``atlas.expression[i]``)
+    SHAPE = "shape"  # one surface shape component (driven by ``atlas.shape[i]``, through the Key's mirror)
+    EXPRESSION = "expression"  # one expression (driven by ``atlas.expression[i]``, through the mirror)
     CORRECTIVE = "corrective"  # the live pose correctives' shape-key sink
 
 
 class DriverOwner(StrEnum):
     """The datablock a planned driver lives on (``DriverSpec.owner``)."""
 
-    RIG = "RIG"  # the armature object (pose-bone channels)
     KEY = "KEY"  # the body's Key: shape-key values
-    KEY_DATA = "KEY_DATA"  # the body's Key: custom properties (skeletal attributes, partial sums)
 
 
 class VariableSource(StrEnum):
     """Where a driver variable reads (``VariableSpec.source``)."""
 
-    RIG = "RIG"  # the parameters on the armature object (``Object.atlas``)
-    KEY_DATA = "KEY_DATA"  # custom properties of the body's Key written by level-1 drivers
+    KEY_DATA = "KEY_DATA"  # custom properties of the body's Key: the parameter mirror (core/identity.py)
 
 
 class DriverKind(StrEnum):
-    """What a planned driver computes (``DriverSpec.kind``)."""
+    """What a planned driver computes (``DriverSpec.kind``). Skeleton latents and skeletal attributes
+    are not driven: they are static pose-bone channels (:mod:`atlas_addon.core.identity`)."""
 
     SHAPE = "shape"
     EXPRESSION = "expression"
-    ATTRIBUTE = "attribute"  # level 1: a skeletal attribute ℓ_a
-    LOCATION = "location"  # level 2: a pose bone's location channel (bone lengths)
-    SCALE = "scale"  # level 2: a pose bone's scale channel
-    PARTIAL = "partial"  # a partial sum of a channel too long for one expression
 
 
 class DriverFunction(StrEnum):
@@ -115,6 +109,7 @@ class Role(StrEnum):
     RIG = "RIG"  # the armature of a character: holds its parameters
     BODY = "BODY"  # the body mesh of a character
     HELPER = "HELPER"  # the hidden mesh holding a character's live corrective offsets
+    STAGE = "STAGE"  # the hidden identity stage: shares the body's mesh, blends its shape keys
 
 
 class CorrectiveTarget(StrEnum):

@@ -52,6 +52,10 @@ class LiveCorrectives:
         matrices are unchanged (the incremental state is kept)."""
         self._last_input.clear()
 
+    def last_input(self, basis: bool = False) -> np.ndarray | None:
+        """The last host input fed with ``basis`` (a copy kept by :meth:`update_from_host`), or None."""
+        return self._last_input.get(basis)
+
     @property
     def delta(self) -> np.ndarray:
         """Current offsets (V, 3) float64 in the model's vertex order."""

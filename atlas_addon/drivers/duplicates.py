@@ -1,17 +1,17 @@
 """Linked duplicates (Alt+D) of a character become characters of their own.
 
-A character's body mesh carries its Key, and the Key hosts the drivers that turn the rig's
-parameters into shape-key values and skeletal attributes (see :mod:`atlas_addon.core.driverplan`).
-Alt+D copies the objects but *shares* the mesh, so the copy's body shows the original's Key: its
-shape sliders move nothing, its bones read the original's attributes, and a corrective written into
-the shared Key would reach the original too (3-6 cm off ``Model.forward``). Sharing cannot work for a
+A character's body mesh carries its Key, and the Key holds the parameter mirror its shape-key drivers
+read (:mod:`atlas_addon.core.identity`); the hidden identity stage shares the mesh. Alt+D copies the objects but
+*shares* the mesh, so the copy's body shows the original's Key: its shape sliders would have to
+write into the original's mirror, and a corrective written into the shared Key would reach the
+original too (3-6 cm off ``Model.forward``). Sharing cannot work for a
 driven body, and the user asked for another instance of the character, so the copy is made a full
 character — own mesh data and Key (a copy), drivers re-planned onto its own rig, its own corrective
 helper — and a warning says so. Refusing (deleting or disabling the copy) would undo what the user
 just did for no gain; the copy costs what a Shift+D copy costs.
 
-:func:`foreign_owner` is the cheap test (one mesh user count, one driver target) the live-corrective
-handlers run so they never write into a Key another character owns; they defer the fix to a timer
+:func:`foreign_owner` is the cheap test (the copied stage pointer) the handlers run so they never write
+into a Key another character owns; they defer the fix to a timer
 (data must not change inside depsgraph handlers), and every API call fixes it at once (scripts and
 background sessions, where timers do not run).
 """
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from .. import character
 from ..log import get_logger
-from . import native
+from . import native, stage
 from .correctives import sink
 
 log = get_logger(__name__)
@@ -30,19 +30,11 @@ __all__ = ["foreign_owner", "make_independent"]
 
 def foreign_owner(rig, body):
     """The other rig whose parameters ``body``'s shared Key follows (``rig`` is a linked duplicate),
-    or None. Cheap: only a mesh with several users is inspected, and only its first driver target."""
-    mesh = body.data
-    if mesh.users <= 1:
+    or None. Cheap: a few pointers (:func:`atlas_addon.character.key_owner`)."""
+    key = body.data.shape_keys
+    if key is None:
         return None
-    key = mesh.shape_keys
-    if key is None or key.animation_data is None:
-        return None
-    for fc in key.animation_data.drivers:
-        for var in fc.driver.variables:
-            target = var.targets[0].id
-            if target is not None and target.id_type == "OBJECT":
-                return target if target != rig else None
-    return None
+    return character.key_owner(rig, key)
 
 
 def make_independent(rig) -> bool:
@@ -55,9 +47,10 @@ def make_independent(rig) -> bool:
     if owner is None:
         return False
     shared = body.data
-    body.data = shared.copy()  # the Key is copied with the mesh (its drivers still follow the owner)
+    body.data = shared.copy()  # the Key is copied with the mesh (its drivers may still read the owner's)
     model = character.model_for(rig)
-    n = native.install(rig, model, body.data.shape_keys)
+    n = native.install(rig, model, body.data.shape_keys)  # own drivers and mirror
+    stage.ensure(rig)  # a stage of its own, sharing the new mesh (the copy's pointer names the owner's)
     character.apply_corrective_flag(rig)
     if rig.atlas.has_correctives:
         sink.ensure(rig)  # a helper of its own (the copy's pointer still names the owner's)

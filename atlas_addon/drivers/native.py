@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import bpy
 
+from .. import character
 from ..core import rigplan as rp
 from ..core.driverplan import DriverPlan, DriverSpec, plan_drivers
+from ..core.identity import LEGACY_KEY_PROPERTIES
 from ..core.kinds import DriverOwner, VariableSource
 from ..log import get_logger
 
 log = get_logger(__name__)
 
-__all__ = ["apply_plan", "install", "iter_character_drivers", "make_driver", "remove_drivers"]
+__all__ = ["apply_plan", "install", "iter_character_drivers", "make_driver", "remove_drivers", "remove_legacy"]
 
 
 def make_driver(
@@ -58,27 +60,23 @@ def make_driver(
 
 
 def _owner(spec_owner: DriverOwner, rig, key):
-    if spec_owner == DriverOwner.RIG:
-        return rig
-    if spec_owner in (DriverOwner.KEY, DriverOwner.KEY_DATA):
+    if spec_owner == DriverOwner.KEY:
         return key
     raise ValueError(spec_owner)
 
 
 def apply_plan(plan: DriverPlan, rig: bpy.types.Object, key: bpy.types.Key | None) -> list[bpy.types.FCurve]:
-    """Create every driver of the plan (idempotent). The custom properties the level-1 drivers write
-    (attribute array, partial sums) are created on the body's Key datablock first so every variable
-    path resolves (see :mod:`atlas_addon.core.driverplan` for why they live there)."""
+    """Create every driver of the plan (idempotent). The parameter mirror the drivers read (array
+    custom properties of the body's Key) is created first, so every variable path resolves; the
+    caller fills it (:func:`atlas_addon.character.apply_identity`). See
+    :mod:`atlas_addon.core.driverplan` for why the drivers read the Key, not the armature."""
     if key is None:
-        raise ValueError("the character's body has no shape keys (the Key datablock hosts the attribute drivers)")
-    for prop in plan.partial_properties:
-        if prop not in key:
-            key[prop] = 0.0
-    for prop, size in plan.array_properties:  # e.g. the skeletal attributes ℓ (level-1 drivers)
+        raise ValueError("the character's body has no shape keys (its Key hosts the drivers and the mirror)")
+    for prop, size in plan.array_properties:
         cur = key.get(prop)
         if cur is None or len(cur) != size:
             key[prop] = [0.0] * size
-    sources = {VariableSource.RIG: ("OBJECT", rig), VariableSource.KEY_DATA: ("KEY", key)}  # (id_type, id)
+    sources = {VariableSource.KEY_DATA: ("KEY", key)}  # (id_type, id)
     out = []
     for spec in plan.drivers:
         owner = _owner(spec.owner, rig, key)
@@ -104,10 +102,46 @@ def remove_drivers(rig: bpy.types.Object, key: bpy.types.Key | None, plan: Drive
 
 def install(rig: bpy.types.Object, model, key: bpy.types.Key | None) -> int:
     """Remove every driver of a character and create its planned ones from ``model`` (the shape-key
-    names are deterministic from the model, so the plan matches the body). Returns the driver count."""
+    names are deterministic from the model, so the plan matches the body), with the Key's parameter
+    mirror filled from the rig. Returns the driver count."""
     plan = plan_drivers(model, rp.plan_mesh(model))
     remove_drivers(rig, key)
-    return len(apply_plan(plan, rig, key))
+    remove_legacy(rig, key, model)
+    n = len(apply_plan(plan, rig, key))
+    character.apply_identity(rig, model, force=True)
+    return n
+
+
+def _is_legacy_bone_channel(fc, joints: set[str]) -> bool:
+    path = fc.data_path
+    if not path.startswith('pose.bones["') or not path.endswith(('"].location', '"].scale')):
+        return False
+    name = path[len('pose.bones["') : path.rindex('"]')]
+    return bpy.utils.unescape_identifier(name) in joints
+
+
+def remove_legacy(rig: bpy.types.Object, key: bpy.types.Key | None, model) -> int:
+    """Remove what version-1 characters drove and stored that this version does not (their pose-bone
+    location/scale drivers on the model's joints, the Key's level-1 attribute drivers and partial
+    sums). Drivers a user added elsewhere are kept. Returns the number of drivers removed."""
+    joints = set(model.joint_names)
+    n = 0
+    ad = rig.animation_data
+    if ad is not None:
+        for fc in list(ad.drivers):
+            if _is_legacy_bone_channel(fc, joints):
+                ad.drivers.remove(fc)
+                n += 1
+    if key is not None:
+        kad = key.animation_data
+        if kad is not None:
+            for fc in list(kad.drivers):
+                if fc.data_path.startswith('["') and fc.data_path[2:].startswith(LEGACY_KEY_PROPERTIES):
+                    kad.drivers.remove(fc)
+                    n += 1
+        for prop in [p for p in key.keys() if p.startswith(LEGACY_KEY_PROPERTIES)]:  # noqa: SIM118 - an ID
+            del key[prop]
+    return n
 
 
 def iter_character_drivers(rig: bpy.types.Object, key: bpy.types.Key | None):

@@ -7,14 +7,15 @@ Stages (:data:`STAGES`, learned from Rigify's staged generation; each is timed i
 3. ``edit_bones``: ONE Edit-mode pass creating every bone (name, parent, length, ``matrix`` = the
    joint's rest frame; no auto-orientation, nothing connected), bone settings, collection
    membership; a second short pass compensates Blender's roll imprecision for bones near -Y;
-4. ``pose``: rotation mode XYZ on every pose bone;
+4. ``pose``: rotation mode XYZ on every pose bone; the planned location/scale channels locked;
 5. ``mesh``: vertices/polygons/UVs/smooth shading, material, parenting (identity parent inverse);
 6. ``vertex_groups``: one group per joint (bulk, via the bridge);
 7. ``shape_keys``: the Armature modifier and the shape keys (bulk, via the bridge);
 8. ``params``: the parameter collections on ``Object.atlas`` and flags;
-9. ``drivers``: the driver plan;
-10. ``correctives``: the corrective flag and the live-corrective sink (helper + Geometry Nodes);
-11. ``finish``: the initial parameters, selection and active object.
+9. ``drivers``: the driver plan (shape keys reading the Key's parameter mirror);
+10. ``stage``: the identity stage (hidden object sharing the body's mesh + the body's first modifier);
+11. ``correctives``: the corrective flag and the live-corrective sink (helper + Geometry Nodes);
+12. ``finish``: the initial parameters applied (mirror, bone channels), selection and active object.
 
 **Transaction.** :func:`build_character` records what exists before it starts (every datablock of
 the kinds a build creates, the selection, the active object and its mode). If any stage fails, it
@@ -40,8 +41,11 @@ from ..core import Params
 from ..core import driverplan as dp
 from ..core import rigplan as rp
 from ..core.errors import AtlasError, AtlasModelError
+from ..core.identity import RIG_VERSION
 from ..core.kinds import KeyKind, Role
+from ..drivers import migrate
 from ..drivers import native as drivers_native
+from ..drivers import stage as identity_stage
 from ..drivers.correctives import sink as corrective_sink
 from ..log import get_logger
 
@@ -180,6 +184,7 @@ def _fill_params(rig, model, plan: rp.RigPlan, model_path: str) -> None:
     a = rig.atlas
     lay = plan.layout
     a.role = Role.RIG
+    a.rig_version = RIG_VERSION
     a.model_path = model_path or ""
     a.model_name = model.name
     a.fingerprint = plan.fingerprint
@@ -251,6 +256,7 @@ def _stage_edit_bones(b: _Build) -> None:
 
 def _stage_pose(b: _Build) -> None:
     armature_io.set_rotation_mode(b.rig, "XYZ")
+    migrate.set_channel_locks(b.rig, b.model)  # the planned channels carry the skeleton
 
 
 def _stage_mesh(b: _Build) -> None:
@@ -292,6 +298,10 @@ def _stage_drivers(b: _Build) -> None:
     b.num_drivers = len(drivers_native.apply_plan(b.dplan, b.rig, b.body.data.shape_keys))
 
 
+def _stage_stage(b: _Build) -> None:
+    identity_stage.ensure(b.rig)
+
+
 def _stage_correctives(b: _Build) -> None:
     character.apply_corrective_flag(b.rig)
     if b.model.has_correctives:  # helper object + Geometry Nodes modifier
@@ -301,6 +311,7 @@ def _stage_correctives(b: _Build) -> None:
 def _stage_finish(b: _Build) -> None:
     if b.params is not None:
         character.set_params(b.rig, b.params, b.model)
+    character.apply_identity(b.rig, b.model, force=True)  # the mean skeleton's channels are not zero
     b.rig.update_tag()
     for o in b.view_layer.objects.selected:
         o.select_set(False)
@@ -319,6 +330,7 @@ STAGES: tuple[tuple[str, Callable[[_Build], None]], ...] = (
     ("shape_keys", _stage_shape_keys),
     ("params", _stage_params),
     ("drivers", _stage_drivers),
+    ("stage", _stage_stage),
     ("correctives", _stage_correctives),
     ("finish", _stage_finish),
 )
@@ -439,6 +451,8 @@ def rebuild_drivers(rig, model=None) -> int:
         raise AtlasModelError(f"the rest skeleton of '{rig.name}' differs from its model; recreate the character")
     body = character.body_of(rig)
     n = drivers_native.install(rig, model, body.data.shape_keys if body is not None else None)
+    if a.rig_version < RIG_VERSION:
+        migrate.migrate(rig)  # a character saved by an older add-on gets this version's layout too
     a.fingerprint = rp.rig_fingerprint(model)
     a.model_name = model.name
     rig.update_tag()

@@ -12,10 +12,13 @@ from __future__ import annotations
 from .. import character
 from ..bridge import mesh_io
 from ..core import rigplan as rp
+from ..core.driverplan import plan_drivers
 from ..core.errors import AtlasModelError
+from ..core.identity import MIRROR_PROPERTIES, RIG_VERSION
 from ..core.kinds import KeyKind
-from ..drivers import duplicates
+from ..drivers import duplicates, migrate
 from ..drivers import native as drivers_native
+from ..drivers import stage as identity_stage
 from ..drivers.correctives import evaluator
 from ..drivers.correctives import sink as corrective_sink
 from ..log import get_logger
@@ -28,6 +31,8 @@ __all__ = ["repair_character"]
 def repair_character(rig) -> list[str]:
     """Rebuild what is missing or wrong on a character; returns what was repaired ([] = it was whole)."""
     fixed: list[str] = []
+    if rig.atlas.rig_version < RIG_VERSION:
+        fixed += migrate.migrate(rig)
     if duplicates.make_independent(rig):
         fixed.append("made a linked duplicate independent")
     body = character.body_of(rig)
@@ -64,9 +69,18 @@ def repair_character(rig) -> list[str]:
             lambda s: None if s.kind in (KeyKind.BASIS, KeyKind.CORRECTIVE) else rp.shape_key_coordinates(model, s),
         )
         fixed.append(f"{len(missing)} shape keys")
-    if missing or not any(True for _ in drivers_native.iter_character_drivers(rig, body.data.shape_keys)):
-        n = drivers_native.install(rig, model, body.data.shape_keys)
+    key = body.data.shape_keys
+    planned = {(d.data_path, 0) for d in plan_drivers(model, mesh).drivers}
+    have = {(fc.data_path, fc.array_index) for fc in drivers_native.iter_character_drivers(rig, key)}
+    if missing or not planned <= have or any(p not in key for p in MIRROR_PROPERTIES.values()):
+        n = drivers_native.install(rig, model, key)
         fixed.append(f"{n} drivers")
+    if identity_stage.stage_problem(rig, body) is not None:
+        identity_stage.ensure(rig)
+        fixed.append("identity stage")
+    migrate.set_channel_locks(rig, model)
+    if character.apply_identity(rig, model):
+        fixed.append("identity (parameter mirror, bone channels)")
     character.apply_corrective_flag(rig)
     if rig.atlas.has_correctives and corrective_sink.helper_problem(rig, body) is not None:
         corrective_sink.ensure(rig)

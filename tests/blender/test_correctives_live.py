@@ -290,7 +290,7 @@ def test_fast_nodes_sink_by_default_and_duplicates_repair(corr_model_path, model
     rig = api.create_human(bpy.context, model=corr_model_path, name="Orig")
     assert evaluator.sink_kind(rig) == "NODES"
     body = character.body_of(rig)
-    assert body.modifiers[0].name == corrective_sink.MODIFIER  # before the Armature modifier
+    assert [m.name for m in body.modifiers][:2] == ["ATLAS Identity", corrective_sink.MODIFIER]  # before the Armature
     api.set_params(rig, random_params(model, rng))
     _update()
     key_kb = body.data.shape_keys.key_blocks[naming.CORRECTIVE_KEY]

@@ -90,14 +90,15 @@ def test_property_edits_update_the_mesh(model_path, model):
     assert kb.value == pytest.approx(2.0)
 
 
-def test_many_latents_partial_sums(tmp_path):
+def test_many_latents(tmp_path):
+    """Skeleton latents reach the bones as computed channels, not driver expressions: any number of
+    latents is exact (version 1 split long expressions into partial sums)."""
     model = make_test_model(num_skeleton=60)
     path = tmp_path / "k60.npz"
     model.save(path)
     rig = api.create_human(bpy.context, model=str(path))
-    plan = dp.plan_drivers(model, rp.plan_mesh(model))
     key = api.body_of(rig).data.shape_keys
-    assert plan.partial_properties and all(p in key for p in plan.partial_properties)
+    assert not [p for p in key.keys() if p.startswith("atlas_partial_")]  # noqa: SIM118 - an ID
     assert all(fc.driver.is_simple_expression for fc in _drivers(rig))
     rng = np.random.default_rng(0)
     p = Params(

@@ -3,7 +3,7 @@
 import numpy as np
 from atlas_bpy_helpers import random_params
 
-from atlas_addon import api
+from atlas_addon import api, character
 from atlas_addon.core import Params
 
 N_SETS = 20
@@ -60,10 +60,12 @@ def test_extreme_but_valid_values(model_path, model):
 
 
 def test_small_driver_values_are_exact(model_path, model):
-    """Blender 5.0's default driver curve would zero values in (0, 1e-4]: tiny parameters must work."""
+    """Blender 5.0's default driver curve would zero values in (0, 1e-4]: tiny parameters must work,
+    through the shape-key drivers (reading the Key's mirror) and the static bone channels."""
     import bpy
 
     from atlas_addon.core import driverplan as dp
+    from atlas_addon.core import identity as ident
     from atlas_addon.core import rigplan as rp
 
     rig = api.create_human(bpy.context, model=model_path)
@@ -75,24 +77,22 @@ def test_small_driver_values_are_exact(model_path, model):
     api.set_params(rig, p)
     q = api.get_params(rig)
     plan = dp.plan_drivers(model, rp.plan_mesh(model))
-    values = {}
-    for kind, vec in (("shape", q.shape), ("skeleton", q.skeleton), ("attributes", q.skeletal_attributes)):
-        values.update({dp.PARAM_PATHS[kind].format(i=i): float(v) for i, v in enumerate(vec)})
+    values = {ident.mirror_path("shape", i): float(v) for i, v in enumerate(q.shape)}
     want = dp.evaluate_plan(plan, values)
-    ev = rig.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    body = api.body_of(rig).evaluated_get(bpy.context.evaluated_depsgraph_get())
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = rig.evaluated_get(dg)
+    body = api.body_of(rig).evaluated_get(dg)
     checked = 0
-    for d in plan.drivers:
-        if d.kind in ("location", "scale"):
-            got = getattr(ev.pose.bones[d.data_path.split('"')[1]], d.kind)[d.index]
-        elif d.kind == "attribute":
-            got = body.data.shape_keys[dp.ATTRIBUTE_PROPERTY][d.index]
-        elif d.kind == "shape":
-            got = body.data.shape_keys.key_blocks[d.data_path.split('"')[1]].value
-        else:
-            continue
-        assert abs(got - want[d.key]) <= 1e-9 + 1e-6 * abs(want[d.key]), (d.data_path, d.index, got, want[d.key])
+    for d in plan.of_kind("shape"):
+        got = body.data.shape_keys.key_blocks[d.data_path.split('"')[1]].value
+        assert abs(got - want[d.key]) <= 1e-12 + 1e-6 * abs(want[d.key]), (d.data_path, got, want[d.key])
         checked += 1
     assert checked > 0
+    loc, scale = ident.plan_bone_channels(model).channels(q.skeleton, q.skeletal_attributes)
+    order = character.bone_order(rig, model)
+    got_loc = np.array([pb.location for pb in ev.pose.bones])
+    got_scale = np.array([pb.scale for pb in ev.pose.bones])
+    np.testing.assert_allclose(got_loc, loc[order], atol=1e-7)
+    np.testing.assert_allclose(got_scale, np.repeat(scale[order, None], 3, axis=1), rtol=1e-6)
     out = model.forward(q, correctives=True)
     assert np.abs(api.evaluated_joint_matrices(rig) - out.joint_matrices).max() <= TOL

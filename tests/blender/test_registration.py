@@ -8,8 +8,10 @@ import pytest
 from atlas_bpy_helpers import random_params
 
 import atlas_addon
-from atlas_addon import api, registration
+from atlas_addon import api, character, registration
 from atlas_addon.core import Params
+from atlas_addon.core.identity import RIG_VERSION
+from atlas_addon.drivers import native as drivers_native
 
 
 def _state():
@@ -95,7 +97,10 @@ def test_save_and_reopen(model_path, model, rng, tmp_path):
     out = model.forward(api.get_params(rig), correctives=True)
     np.testing.assert_allclose(api.evaluated_vertices(rig), out.vertices, atol=1e-5)
     np.testing.assert_allclose(api.evaluated_joint_matrices(rig), out.joint_matrices, atol=1e-5)
-    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in rig.animation_data.drivers)
+    key = character.body_of(rig).data.shape_keys
+    fcs = list(drivers_native.iter_character_drivers(rig, key))
+    assert fcs and all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in fcs)
+    assert rig.atlas.rig_version == RIG_VERSION and rig.atlas.identity_stage is not None
 
 
 def test_load_post_handler_is_persistent_and_cheap(test_model_path, tmp_path):
@@ -123,9 +128,9 @@ def test_one_cache_policy(test_model_path):
     api.get_params(rig)  # fills the bone-order cache
     bpy.context.view_layer.update()  # fills the evaluator's caches
     by_name = {c.name: c for c in caches.registered()}
-    for name in ("bone_orders", "live_correctives", "scene_rigs", "preset_enum_items"):
+    for name in ("bone_orders", "live_correctives", "scene_rigs", "preset_enum_items", "applied_identity"):
         assert by_name[name].lifetime == caches.Lifetime.BLEND, name
-    for name in ("models", "measurers", "rig_fingerprints"):
+    for name in ("models", "measurers", "rig_fingerprints", "bone_channels"):
         assert by_name[name].lifetime == caches.Lifetime.MODEL, name
     assert by_name["bone_orders"] and by_name["live_correctives"] and by_name["models"]
     doc = (Path(__file__).resolve().parents[2] / "docs" / "architecture.md").read_text()

@@ -52,9 +52,13 @@ def test_body_mesh(model_path, model):
     me.polygons.foreach_get("use_smooth", smooth)
     assert smooth.all()
     mods = [m for m in body.modifiers if m.type == "ARMATURE"]
-    assert len(mods) == 1 and len(body.modifiers) == (2 if model.has_correctives else 1)
-    if model.has_correctives:  # the live-corrective offsets come first (rest space)
-        assert body.modifiers[0].type == "NODES" and body.modifiers[1].type == "ARMATURE"
+    # the identity stage's surface first, then the live-corrective offsets (rest space), then the skin
+    want = ["ATLAS Identity", *(["ATLAS Pose Correctives"] if model.has_correctives else []), "ATLAS_armature"]
+    assert len(mods) == 1 and [m.name for m in body.modifiers] == want
+    assert body.show_only_shape_key and body.active_shape_key_index == 0  # the stage blends the keys
+    stage = rig.atlas.identity_stage
+    assert stage.data == me and stage.parent == rig and stage.atlas.role == "STAGE"
+    assert stage.hide_viewport and stage.hide_render and stage.hide_select and not stage.modifiers
     (mod,) = mods
     assert mod.type == "ARMATURE" and mod.object == rig
     assert mod.use_vertex_groups and not mod.use_bone_envelopes and not mod.use_deform_preserve_volume

@@ -1,4 +1,5 @@
-"""Driver plan (bpy-free): simple expressions whose coefficients reproduce the core's skeleton."""
+"""Driver plan (bpy-free): one simple-expression driver per shape/expression key, reading the Key's
+parameter mirror (the skeleton is not driven: tests/unit/test_identity.py)."""
 
 import math
 
@@ -7,8 +8,8 @@ import pytest
 
 from atlas_addon.core import Params
 from atlas_addon.core import driverplan as dp
+from atlas_addon.core import identity as ident
 from atlas_addon.core import rigplan as rp
-from atlas_addon.core.rotation import euler_xyz_to_matrix
 from atlas_addon.core.testing import make_test_model
 
 
@@ -20,20 +21,6 @@ def model():
 @pytest.fixture(scope="module")
 def plan(model):
     return dp.plan_drivers(model)
-
-
-def _values(model, p: Params) -> dict[str, float]:
-    p = p.resolved(model)
-    vals = {}
-    for kind, vec in (
-        ("shape", p.shape),
-        ("expression", p.expression),
-        ("skeleton", p.skeleton),
-        ("attributes", p.skeletal_attributes),
-    ):
-        for i, v in enumerate(vec):
-            vals[dp.PARAM_PATHS[kind].format(i=i)] = float(v)
-    return vals
 
 
 def _random_params(model, rng) -> Params:
@@ -48,39 +35,6 @@ def _random_params(model, rng) -> Params:
     )
 
 
-def _channels(model, plan, p: Params, use_expressions=False):
-    """(loc (J,3), scale (J,3)) the drivers would write."""
-    out = dp.evaluate_plan(plan, _values(model, p), use_expressions=use_expressions)
-    J = model.num_joints
-    loc, scl = np.zeros((J, 3)), np.ones((J, 3))
-    for d in plan.drivers:
-        if d.kind == "location":
-            loc[d.joint, d.index] = out[d.key]
-        elif d.kind == "scale":
-            scl[d.joint, d.index] = out[d.key]
-    return loc, scl
-
-
-def _blender_fk(model, loc, scl, pose, grot, gtrans):
-    """Blender's pose evaluation: pose(j) = pose(p) · rest(p)⁻¹ · rest(j) · T(loc) · R(XYZ) · S, then the object."""
-    rest = model.joint_rest_matrices
-    J = model.num_joints
-    out = np.zeros((J, 4, 4))
-    for j in range(J):
-        basis = np.eye(4)
-        basis[:3, :3] = euler_xyz_to_matrix(pose[j]) @ np.diag(scl[j])
-        basis[:3, 3] = loc[j]
-        p = int(model.joint_parents[j])
-        if p < 0:
-            out[j] = rest[j] @ basis
-        else:
-            out[j] = out[p] @ np.linalg.inv(rest[p]) @ rest[j] @ basis
-    obj = np.eye(4)
-    obj[:3, :3] = euler_xyz_to_matrix(grot)
-    obj[:3, 3] = gtrans
-    return obj @ out
-
-
 def test_every_expression_is_simple_and_fits(plan):
     assert plan.drivers
     for d in plan.drivers:
@@ -91,113 +45,41 @@ def test_every_expression_is_simple_and_fits(plan):
             assert v.name not in dp.SIMPLE_FUNCTIONS and v.name.isidentifier()
 
 
-def test_shape_key_drivers(model, plan):
+def test_shape_key_drivers_read_the_keys_mirror(model, plan):
+    """One driver per shape/expression key, value = its parameter's entry in the Key's mirror: a
+    driver on the Key that reads the Key is not re-run by pose changes (core/identity.py)."""
     keys = plan.of_kind("shape") + plan.of_kind("expression")
-    assert len(keys) == model.num_shape + model.num_expression
+    assert len(keys) == len(plan.drivers) == model.num_shape + model.num_expression
     mesh = rp.plan_mesh(model)
     for d in keys:
         assert d.owner == "KEY" and d.expression == "a" and len(d.variables) == 1
-        i = int(d.variables[0].data_path.split("[")[1].split("]")[0])
+        (v,) = d.variables
+        assert v.source == "KEY_DATA"
+        i = int(v.data_path.split("[")[2].split("]")[0])
+        assert v.data_path == ident.mirror_path(d.kind, i)
         assert d.data_path == f'key_blocks["{mesh.key(d.kind, i).name}"].value'
-
-
-def test_bone_drivers_only_touch_location_and_scale(model, plan):
-    for d in plan.of_kind("location") + plan.of_kind("scale"):
-        assert d.owner == "RIG"
-        assert d.data_path.endswith(".location") or d.data_path.endswith(".scale")
-        for v in d.variables:  # bones read the attribute values ℓ on the Key datablock
-            assert v.source == "KEY_DATA" and v.data_path.startswith(f'["{dp.ATTRIBUTE_PROPERTY}"][')
-        assert 1 <= len(d.variables) <= 3
-    for d in plan.of_kind("attribute"):  # ℓ from latents + direct attributes only (never surface params)
-        assert d.owner == "KEY_DATA" and d.data_path == f'["{dp.ATTRIBUTE_PROPERTY}"]'
-        assert all(
-            v.source == "RIG" and v.data_path.startswith(("atlas.skeleton[", "atlas.attributes[")) for v in d.variables
-        )
-    assert plan.array_properties == ((dp.ATTRIBUTE_PROPERTY, model.num_attributes),)
-    assert not any("rotation" in d.data_path for d in plan.drivers)
+    assert plan.array_properties == (
+        (ident.MIRROR_PROPERTIES["shape"], model.num_shape),
+        (ident.MIRROR_PROPERTIES["expression"], model.num_expression),
+    )
+    assert not any("pose.bones" in d.data_path for d in plan.drivers)  # bones are not driven
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_attribute_drivers_are_the_skeletal_attributes(model, plan, seed):
+def test_plan_evaluates_to_the_parameters(model, plan, seed):
     rng = np.random.default_rng(seed)
-    p = _random_params(model, rng)
-    out = dp.evaluate_plan(plan, _values(model, p), use_expressions=True)
-    ell = model.skeletal_attributes(p)
-    for d in plan.of_kind("attribute"):
-        assert out[d.key] == pytest.approx(ell[d.index], abs=1e-8)
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_coefficients_reproduce_local_skeleton(model, plan, seed):
-    rng = np.random.default_rng(seed)
-    p = _random_params(model, rng)
-    ell = model.skeletal_attributes(p)
-    t_attr, log2s = model.local_skeleton(ell)
-    want_loc = np.einsum("jba,jb->ja", model.prerotation_matrices, t_attr)  # PreRotᵀ · t_attr
-    for use_expr, tol in ((False, 1e-8), (True, 1e-8)):
-        loc, scl = _channels(model, plan, p, use_expressions=use_expr)
-        np.testing.assert_allclose(loc, want_loc, atol=tol)
-        np.testing.assert_allclose(scl, np.repeat(np.exp2(log2s)[:, None], 3, axis=1), rtol=tol, atol=tol)
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_blender_pose_formula_reproduces_forward(model, plan, seed):
-    rng = np.random.default_rng(100 + seed)
     p = _random_params(model, rng).resolved(model)
-    loc, scl = _channels(model, plan, p, use_expressions=True)
-    mats = _blender_fk(model, loc, scl, p.pose, p.global_rotation, p.global_translation)
-    out = model.forward(p, correctives=False)
-    np.testing.assert_allclose(mats, out.joint_matrices, atol=1e-6)
-    # and LBS with bind = rest reproduces the surface (Blender's Armature modifier)
-    skin = mats @ model.inverse_bind
-    x = model.rest_surface(p, correctives=False)[0].astype(np.float64)
-    w = model.dense_skin_weights.astype(np.float64)
-    verts = np.einsum("vj,jab,vb->va", w, skin[:, :3, :3], x) + w @ skin[:, :3, 3]
-    np.testing.assert_allclose(verts, out.vertices, atol=1e-5)
-
-
-def test_surface_parameters_do_not_move_bones(model, plan):
-    p = Params(skeleton=[0.5, -0.3, 1.0])
-    a = _channels(model, plan, p)
-    q = p.copy()
-    q.shape = np.full(model.num_shape, 3.0)
-    q.expression = np.ones(model.num_expression)
-    b = _channels(model, plan, q)
-    np.testing.assert_array_equal(a[0], b[0])
-    np.testing.assert_array_equal(a[1], b[1])
-
-
-def test_many_latents_use_partial_sums():
-    m = make_test_model(num_skeleton=60)
-    plan = dp.plan_drivers(m)
-    assert plan.partial_properties
-    parts = plan.of_kind("partial")
-    assert parts and all(d.owner == "KEY_DATA" and d.data_path.startswith('["atlas_partial_') for d in parts)
-    for d in plan.drivers:
-        assert dp.is_simple_subset(d.expression), (len(d.expression), d.expression)
-    rng = np.random.default_rng(3)
-    p = Params(skeleton=rng.normal(0, 1, 60), skeletal_attributes=rng.normal(0, 0.1, m.num_attributes))
-    ell = m.skeletal_attributes(p)
-    t_attr, log2s = m.local_skeleton(ell)
-    want = np.einsum("jba,jb->ja", m.prerotation_matrices, t_attr)
-    loc, scl = _channels(m, plan, p, use_expressions=True)
-    np.testing.assert_allclose(loc, want, atol=1e-7)
-    np.testing.assert_allclose(scl[:, 0], np.exp2(log2s), rtol=1e-7)
-
-
-def test_nonzero_skeleton_mean_becomes_a_constant():
-    m = make_test_model()
-    arrays = dict(m.arrays)
-    arrays["skeleton_mean"] = np.linspace(-0.1, 0.1, m.num_attributes).astype(np.float32)
-    from atlas_addon.core.model import Model
-
-    m2 = Model.from_arrays(arrays, dict(m.metadata))
-    plan = dp.plan_drivers(m2)
-    loc, scl = _channels(m2, plan, Params(), use_expressions=True)
-    t_attr, log2s = m2.local_skeleton(m2.skeletal_attributes(Params()))
-    np.testing.assert_allclose(loc, np.einsum("jba,jb->ja", m2.prerotation_matrices, t_attr), atol=1e-8)
-    np.testing.assert_allclose(scl[:, 0], np.exp2(log2s), rtol=1e-8)
-    assert any(d.constant != 0.0 for d in plan.of_kind("attribute"))
+    values = {}
+    for g, vec in (("shape", p.shape), ("expression", p.expression)):
+        for i, x in enumerate(vec):
+            values[ident.mirror_path(g, i)] = float(x)
+    for use_expressions in (False, True):
+        out = dp.evaluate_plan(plan, values, use_expressions=use_expressions)
+        mesh = rp.plan_mesh(model)
+        for k in mesh.shape_keys:
+            if k.kind in ("shape", "expression"):
+                want = (p.shape if k.kind == "shape" else p.expression)[k.index]
+                assert out[("KEY", f'key_blocks["{k.name}"].value', -1)] == pytest.approx(want, abs=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -237,9 +119,3 @@ def test_plan_on_every_model(any_model):
     plan = dp.plan_drivers(m)
     assert all(dp.is_simple_subset(d.expression) for d in plan.drivers)
     assert len(plan.of_kind("shape")) == m.num_shape and len(plan.of_kind("expression")) == m.num_expression
-    rng = np.random.default_rng(5)
-    for _ in range(3):
-        p = _random_params(m, rng).resolved(m)
-        loc, scl = _channels(m, plan, p, use_expressions=True)
-        mats = _blender_fk(m, loc, scl, p.pose, p.global_rotation, p.global_translation)
-        np.testing.assert_allclose(mats, m.forward(p, correctives=False).joint_matrices, atol=1e-6)

@@ -57,6 +57,7 @@ class _Entry:
         self.mesh_name = body.data.name
         self.num_vertices = model.num_vertices
         self.buf = np.empty(len(self.names) * 16, dtype=np.float32)
+        self.probe = np.empty(len(self.names) * 16, dtype=np.float32)  # cheap "did the pose change" reads
         self.basis = np.empty(model.num_vertices * 3, dtype=np.float32)
         self.out = np.empty(model.num_vertices * 3, dtype=np.float32)
         self.dirty = True  # force a write on the next evaluation
@@ -69,12 +70,11 @@ class _Entry:
         self.predicted = 0
         self.verified_rewrites = 0
         self.groups_recomputed = 0  # groups recomputed by the last update that did work
+        self.fresh = False  # predicted in this update from channels that alone define the pose: no verify
+        self.constraints = -1  # bone constraint count when ``predictable`` was computed
 
 
 ENTRIES = caches.cache("live_correctives", caches.Lifetime.BLEND, "evaluator state per rig session_uid")
-_SCENE_RIGS = caches.cache(
-    "scene_rigs", caches.Lifetime.BLEND, "names of the character rigs per scene session_uid (signature: data sizes)"
-)
 _REPAIR = caches.cache("pending_repairs", caches.Lifetime.BLEND, "rig name per session_uid of a queued sink repair")
 
 
@@ -91,22 +91,7 @@ def mark_dirty() -> None:
 
 
 # ---------------------------------------------------------------------------------------- lookup
-def _scene_rigs(scene) -> list:
-    key = scene.session_uid
-    sig = (scene.name, len(bpy.data.objects), len(bpy.data.armatures))
-    cached = _SCENE_RIGS.get(key)
-    if cached is None or cached[0] != sig:
-        names = [o.name for o in scene.objects if o.type == "ARMATURE" and o.atlas.role == Role.RIG]
-        cached = _SCENE_RIGS[key] = (sig, names)
-    objs = scene.objects
-    out = []
-    for n in cached[1]:
-        o = objs.get(n)
-        if o is None or o.type != "ARMATURE" or o.atlas.role != Role.RIG:
-            _SCENE_RIGS.pop(key, None)  # renamed or removed: rescan next time
-            continue
-        out.append(o)
-    return out
+_scene_rigs = character.scene_rigs
 
 
 def _entry(rig):
@@ -121,7 +106,7 @@ def _entry(rig):
     key = body.data.shape_keys
     if key is None:
         return _off(rig, "key", "its body has no shape keys")
-    if body.data.users > 1 and duplicates.foreign_owner(rig, body) is not None:
+    if duplicates.foreign_owner(rig, body) is not None:
         _schedule_repair(rig)  # a linked duplicate: never write into a Key another character owns
         return None
     if not any(m.type == "ARMATURE" and m.object == rig for m in body.modifiers):
@@ -381,8 +366,14 @@ def _predictable(rig, e: _Entry) -> bool:
     sig = _animation_signature(rig)
     if e.predictable is None or e.predictable[0] != sig:
         e.predictable = (sig, _rig_is_predictable(rig))
+        e.constraints = _constraint_count(rig)
         e.modes = None
     return e.predictable[1]
+
+
+def _constraint_count(rig) -> int:
+    """Bone constraints of a rig (~30 µs for 77 bones): a change makes a cached prediction stale."""
+    return sum(len(pb.constraints) for pb in rig.pose.bones)
 
 
 def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None:
@@ -408,6 +399,8 @@ def _predict(scene, depsgraph, frame_change: bool) -> None:
     frame = scene.frame_current + scene.frame_subframe if frame_change else None
     for rig in _scene_rigs(scene):
         try:
+            if not frame_change and _pose_unchanged(rig):
+                continue  # the common case of every other character in the scene: nothing to do
             got = _entry(rig)
             if got is None:
                 continue
@@ -433,6 +426,7 @@ def _predict(scene, depsgraph, frame_change: bool) -> None:
                 result = e.live.update_from_host(e.buf, tolerance=_tolerance(e), basis=True)
             if _apply(rig, e, key, kb, basis_kb, result, e.dirty):
                 e.predicted += 1
+            e.fresh = True  # predictable and up to date: the verify pass of this update is skipped
         except Exception as exc:  # noqa: BLE001 - never raise into Blender
             log_once(
                 log,
@@ -463,12 +457,54 @@ def _schedule_sweep() -> None:
     bpy.app.timers.register(run, first_interval=0.0)
 
 
+def _pose_unchanged(rig) -> bool:
+    """True if a clean, predictable, unanimated character's rotation channels are what it last
+    evaluated: one ``foreach_get`` and a comparison instead of the full lookup (:func:`_entry`)."""
+    e = ENTRIES.get(rig.session_uid)
+    if e is None or e.dirty or e.predictable is None or not e.predictable[1]:
+        return False
+    ad = rig.animation_data
+    if ad is not None and ad.action is not None:
+        return False
+    last = e.live.last_input(basis=True)
+    if last is None or len(rig.pose.bones) != len(e.names):
+        return False
+    cio.read_bone_matrices(rig, "matrix_basis", e.probe)
+    if not np.array_equal(e.probe, last):
+        return False
+    e.fresh = True  # the channels define the pose and did not move: the verify pass has nothing to find
+    return True
+
+
+def _updated_rigs(depsgraph) -> set[int] | None:
+    """``session_uid`` of the armature objects this update evaluated (None: unknown, check all)."""
+    if depsgraph is None:
+        return None
+    out = set()
+    for u in depsgraph.updates:
+        if isinstance(u.id, bpy.types.Object) and u.id.type == "ARMATURE":
+            orig = u.id.original
+            if orig is not None:
+                out.add(orig.session_uid)
+    return out
+
+
 def _verify(scene, depsgraph) -> None:
     _schedule_sweep()
     if not _may_write(scene, depsgraph):
         return
+    updated = _updated_rigs(depsgraph)
     for rig in _scene_rigs(scene):
         try:
+            e = ENTRIES.get(rig.session_uid)
+            if e is not None and e.fresh and not e.dirty:
+                e.fresh = False
+                if _constraint_count(rig) == e.constraints:
+                    continue  # predicted from channels that alone define the pose (no constraints, NLA
+                    # or rotation drivers: _rig_is_predictable): the evaluated pose is the predicted one
+                e.predictable = None  # a constraint was added or removed: check the evaluated pose
+            if updated is not None and rig.session_uid not in updated and e is not None and not e.dirty:
+                continue  # not evaluated by this update: its pose did not change
             got = _entry(rig)
             if got is None:
                 continue

@@ -25,9 +25,10 @@ import numpy as np
 from ... import character
 from ...bridge import corrective_io as cio
 from ...core import naming
-from ...core.driverplan import ATTRIBUTE_PROPERTY
+from ...core.identity import MIRROR_PROPERTIES
 from ...core.kinds import Role
 from ...log import get_logger
+from .. import stage
 
 log = get_logger(__name__)
 
@@ -162,9 +163,12 @@ def ensure(rig) -> bool:
     mod.node_group = ng
     mod[input_identifier(ng)] = helper
     mod.show_in_editmode = False
-    idx = list(body.modifiers).index(mod)
-    if idx != 0:
-        body.modifiers.move(idx, 0)  # before the Armature modifier: offsets are in rest space
+    mods = list(body.modifiers)
+    idx = mods.index(mod)
+    first = mods.index(body.modifiers[stage.MODIFIER]) + 1 if stage.MODIFIER in body.modifiers else 0
+    want = first if idx >= first else first - 1  # right after the identity modifier: offsets are in rest space
+    if idx != want:
+        body.modifiers.move(idx, want)
     zero_shape_key(body)  # the shape-key sink is idle while the nodes sink works
     body.update_tag()
     return True
@@ -200,6 +204,9 @@ def remove(rig) -> None:
     rig.atlas.corrective_helper = None
 
 
+_V1 = "atlas_attributes"  # the Key property of version-1 bodies
+
+
 def _is_helper(obj) -> bool:
     """A corrective helper object (role HELPER; files from before the role: the name and attribute)."""
     if obj.type != "MESH":
@@ -222,18 +229,18 @@ def orphan_helpers() -> list:
 
 
 def remove_orphans() -> int:
-    """Delete orphaned helper objects and every zero-user helper or body mesh the add-on made (bodies
-    carry the ``atlas_attributes`` property on their Key). Not for depsgraph handlers. Returns the
-    number of datablocks removed."""
+    """Delete orphaned helper and identity-stage objects and every zero-user helper or body mesh the
+    add-on made (bodies carry the parameter mirror on their Key; version-1 bodies
+    the ``atlas_attributes`` property). Not for depsgraph handlers. Returns the number of datablocks removed."""
     removed = 0
-    for obj in orphan_helpers():
+    for obj in orphan_helpers() + stage.orphan_stages():
         bpy.data.objects.remove(obj)
         removed += 1
     for me in list(bpy.data.meshes):
         if me.users or me.use_fake_user:
             continue
         key = me.shape_keys
-        ours_body = key is not None and ATTRIBUTE_PROPERTY in key
+        ours_body = key is not None and any(p in key for p in (*MIRROR_PROPERTIES.values(), _V1))
         ours_helper = me.name.startswith(HELPER_PREFIX) and ATTRIBUTE in me.attributes
         if ours_body or ours_helper:
             bpy.data.meshes.remove(me)
