@@ -101,11 +101,11 @@ def remove_drivers(rig: bpy.types.Object, key: bpy.types.Key | None, plan: Drive
 
 
 def install(rig: bpy.types.Object, model, key: bpy.types.Key | None) -> int:
-    """Remove every driver of a character and create its planned ones from ``model`` (the shape-key
+    """Remove the planned (and version-1) drivers of a character and create its planned ones from ``model`` (the shape-key
     names are deterministic from the model, so the plan matches the body), with the Key's parameter
     mirror filled from the rig. Returns the driver count."""
     plan = plan_drivers(model, rp.plan_mesh(model))
-    remove_drivers(rig, key)
+    remove_drivers(rig, key, plan)  # the planned channels only: a user's own drivers stay
     remove_legacy(rig, key, model)
     n = len(apply_plan(plan, rig, key))
     character.apply_identity(rig, model, force=True)
