@@ -22,15 +22,23 @@ import bpy
 import numpy as np
 
 from . import character
+from .anim import bvh as anim_bvh
+from .anim import sequence as anim_sequence
 from .bridge import armature_io, mesh_io
 from .core import Model, Params, default_model_path, posing
+from .core import hands as core_hands
+from .core import lod as core_lod
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.kinds import CorrectiveTarget, Role
 from .core.measure import Measurements, measure
+from .core.sequence import ParamsSequence
 from .drivers import identity
 from .drivers.correctives import bake, evaluator
 from .drivers.correctives import sink as corrective_sink
 from .rig import builder, repair
+from .rig import hands as rig_hands
+from .rig import lod as rig_lod
+from .rig import measure as rig_measure
 
 __all__ = [
     "AtlasError",
@@ -45,7 +53,15 @@ __all__ = [
     "evaluated_vertices",
     "find_characters",
     "get_params",
+    "hand_pose",
+    "hand_presets",
+    "import_bvh",
+    "key_hand_pose",
+    "load_params_sequence",
+    "lod",
+    "lod_names",
     "measurements",
+    "mirror_hand",
     "model_of",
     "pose_preset",
     "presets",
@@ -58,8 +74,14 @@ __all__ = [
     "repair_correctives",
     "reset_params",
     "sample",
+    "save_params_sequence",
     "set_correctives_enabled",
+    "set_lod",
+    "set_measurements",
     "set_params",
+    "solve_to_targets",
+    "sync_hand_sliders",
+    "targets_from_current",
 ]
 
 
@@ -114,6 +136,7 @@ def create_human(
     collection=None,
     params: Params | None = None,
     report: builder.BuildReport | None = None,
+    lod: str | None = None,
 ):
     """Create a character and return its armature object.
 
@@ -121,9 +144,14 @@ def create_human(
     model : None (built-in / preferences default), a model file path, or a :class:`Model` loaded from a file
     seed : draw a random identity with this seed instead of a preset
     params : full parameters to apply (overrides preset/seed)
+    lod : a level of detail of the model (``Model.lod_names``) for the body mesh (None = full)
     """
     context, scene = _context_scene(context_or_scene)
     m, path = _resolve(model)
+    try:  # a bad LOD name fails before anything is built
+        lod = core_lod.normalize_name(m, lod)
+    except ValueError as exc:
+        raise ParamsError(str(exc)) from None
     p = params
     if p is None and seed is not None:
         p = m.sample_params(seed)
@@ -139,7 +167,16 @@ def create_human(
         rig.atlas.preset = preset
     if seed is not None:
         rig.atlas.seed = int(seed)
+    _init_artist_controls(rig, m)
+    if lod:
+        rig_lod.set_lod(rig, lod)
     return rig
+
+
+def _init_artist_controls(rig, model) -> None:
+    """Measurement targets and hand sliders of a new character (issue 14)."""
+    rig_measure.fill_targets(rig, model)
+    rig_hands.fill_sliders(rig, model)
 
 
 def model_of(armature) -> Model:
@@ -252,7 +289,9 @@ def pose_preset(armature, kind: str = "T_POSE") -> np.ndarray:
 
 
 def measurements(armature) -> Measurements:
-    """Height, arm span, leg length and shoulder width (m) from the character's skeleton."""
+    """The 14 body measurements (m; ``.cm()``) of the character's identity in its rest pose: lengths
+    (height, arm span, leg length, shoulder width, crotch height, inseam) and tape-measure girths
+    (chest, under-bust, waist, hip, thigh, calf, upper arm, neck); see docs/artist_controls.md."""
     rig = _rig(armature)
     model = character.model_for(rig)
     return measure(model, character.get_params(rig, model))
@@ -294,6 +333,76 @@ def repair_correctives(armature) -> bool:
 
 def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
+
+
+# ------------------------------------------------------------------ animation in (docs/animation.md)
+def import_bvh(
+    armature,
+    path,
+    mapping=None,
+    frame_start: int = 1,
+    scale_root: bool = True,
+    *,
+    frames: tuple[int, int] | None = None,
+    rate: str = "RESAMPLE",
+    axes: str = "AUTO",
+    unit: float | None = None,
+    extend_scene: bool = True,
+    bake: bool = True,
+    verbose: bool = False,
+) -> anim_bvh.BvhImportResult:
+    """Retarget a BVH file onto a character as a new action, then bake its pose correctives.
+
+    mapping : None (the best built-in map), "atlas", "cmu", "mixamo", a JSON map file, a dict or a JointMap
+    frame_start : scene frame of the first imported frame
+    scale_root : scale root motion by the leg-length ratio (else only convert units)
+    frames : (first, last) BVH frames (1-based, inclusive); rate : "RESAMPLE" | "FRAMES" | "SET_SCENE"
+    axes : "AUTO" | "Y" (Y up, facing +Z) | "Z" (Z up, facing −Y); unit : metres per BVH unit
+    bake : bake the live pose correctives over the imported range (models with correctives)
+
+    Returns the import report (mapped / unmapped joints, frame range, root scaling, warnings). On any
+    error the character is left as it was.
+    """
+    rig = _rig(armature)
+    opts = anim_bvh.BvhImportOptions(
+        mapping=mapping,
+        frame_start=int(frame_start),
+        scale_root=bool(scale_root),
+        source_frames=frames,
+        rate=rate,
+        axes=axes,
+        unit=unit,
+        extend_scene=extend_scene,
+    )
+    result = anim_bvh.import_bvh(rig, path, opts, verbose=verbose)
+    if bake and rig.atlas.has_correctives:
+        try:
+            result.baked_keys = bake_correctives(rig, result.frame_start, result.frame_end, verbose=verbose).keys
+        except Exception:
+            result.undo()
+            raise
+    return result
+
+
+def load_params_sequence(
+    armature,
+    path,
+    identity: bool = True,
+    allow_other_model: bool = False,
+    frame_start: int | None = None,
+    set_scene_rate: bool = False,
+) -> anim_sequence.SequenceLoadResult:
+    """Key an ATLAS parameter sequence (.npz / .json, docs/animation.md) onto a character as a new
+    action. ``identity=False`` keeps the character's own shape/skeleton/attributes."""
+    return anim_sequence.load_params_sequence(
+        _rig(armature), path, identity, allow_other_model, frame_start, set_scene_rate
+    )
+
+
+def save_params_sequence(armature, path, frame_start: int, frame_end: int, identity: bool = True) -> ParamsSequence:
+    """Write the character's parameters at every frame of ``frame_start..frame_end`` to a sequence
+    file (.npz or .json by suffix); returns the sequence written."""
+    return anim_sequence.save_params_sequence(_rig(armature), path, int(frame_start), int(frame_end), identity)
 
 
 # ------------------------------------------------------------------ health and clean-up
@@ -338,3 +447,92 @@ def remove_orphans() -> int:
     """Remove what deleted characters left behind (hidden corrective helpers and identity stages, their
     meshes, unused body meshes). The UI does it after deletions and every file load does it; scripts call this."""
     return corrective_sink.remove_orphans()
+
+
+# ------------------------------------------------------------------ artist controls (issue 14)
+# Body by measurements, hand poses and levels of detail. Blender parts in atlas_addon/rig/
+# (measure.py, hands.py, lod.py); the maths in atlas_addon/core/ (measure/, hands.py, lod.py).
+
+
+def set_measurements(armature, unit: str = "cm", hold=None, **targets):
+    """Solve the character to measurement targets and apply the new identity; returns the
+    :class:`~atlas_addon.core.measure.SolveReport` (``.all_reached``, ``.targets[name].shortfall``,
+    ``.lines()``).
+
+    ``api.set_measurements(rig, height=180, waist=78)`` — values in ``unit`` ("cm" default, or "m");
+    names from ``atlas_addon.core.measure.MEASUREMENT_NAMES``. Lengths are met through the skeleton,
+    girths through the surface shape, everything else stays close to the current identity and
+    inside ±3σ of the prior; ``hold`` ("girths", "all" or names) keeps untargeted measurements.
+    Pose, expressions and transform are kept. Raises ParamsError for unknown names or bad values.
+    """
+    scale = {"cm": 0.01, "m": 1.0, "mm": 0.001}.get(unit)
+    if scale is None:
+        raise ParamsError(f"unit must be 'cm', 'm' or 'mm', got {unit!r}")
+    rig = _rig(armature)
+    return rig_measure.solve(rig, {k: float(v) * scale for k, v in targets.items()}, hold=hold)
+
+
+def solve_to_targets(armature):
+    """Solve to the targets stored on the character (the Measurements panel: ticked targets, cm,
+    and its "Keep" setting); returns the SolveReport."""
+    rig = _rig(armature)
+    rig_measure.fill_targets(rig, character.model_for(rig))
+    return rig_measure.solve(rig)
+
+
+def targets_from_current(armature, only_unused: bool = False) -> None:
+    """Set the stored measurement targets to the character's current measurements."""
+    rig_measure.targets_from_current(_rig(armature), only_unused)
+
+
+def hand_presets() -> tuple[str, ...]:
+    """Names of the hand-pose presets."""
+    return core_hands.PRESETS
+
+
+def hand_pose(armature, side: str, name_or_coeffs, amount: float = 1.0, key: bool = False, frame=None) -> np.ndarray:
+    """Pose one hand ("left"/"right") with a preset name (:func:`hand_presets`) or hand-basis
+    coefficients (the model's ``hand_pca`` block; unit = one standard deviation), blended from the
+    current pose by ``amount``. Writes the finger bones (``key=True`` keyframes them at ``frame``,
+    default the current frame); live correctives follow. Returns the full pose (J, 3)."""
+    return rig_hands.apply(_rig(armature), side, name_or_coeffs, amount, keyframe=key, frame=frame)
+
+
+def key_hand_pose(armature, side: str, frame=None) -> int:
+    """Keyframe the rotations of one hand's bones; returns the number of bones keyed."""
+    return rig_hands.key(_rig(armature), side, frame)
+
+
+def mirror_hand(armature, source: str = "left", key: bool = False) -> np.ndarray:
+    """Copy one hand's pose onto the other, mirrored (the model's mirror rule); returns the pose."""
+    return rig_hands.mirror(_rig(armature), source, keyframe=key)
+
+
+def sync_hand_sliders(armature) -> None:
+    """Set both hands' basis sliders to the closest fit of their current pose (no bone writes)."""
+    rig = _rig(armature)
+    model = character.model_for(rig)
+    rig_hands.fill_sliders(rig, model)
+    for side in ("left", "right"):
+        rig_hands.sync_sliders(rig, side, model)
+
+
+def lod_names(armature_or_model=None) -> list[str]:
+    """The levels of detail of a character's model (or a Model / the built-in body)."""
+    if armature_or_model is None:
+        return list(character.resolve_model("").lod_names)
+    if isinstance(armature_or_model, Model):
+        return list(armature_or_model.lod_names)
+    return list(model_of(armature_or_model).lod_names)
+
+
+def lod(armature) -> str:
+    """The character's current level of detail ("" = the full mesh)."""
+    return _rig(armature).atlas.lod
+
+
+def set_lod(armature, name: str | None) -> None:
+    """Switch the body mesh to a level of detail of the model (``None``/""/"full" = the full mesh).
+    The LOD mesh deforms like the full body through the model's barycentric vertex map: shape keys,
+    skin weights, UVs and live correctives are all mapped; exports see the LOD mesh."""
+    rig_lod.set_lod(_rig(armature), name)

@@ -19,6 +19,7 @@ Usage::
     python tools/build_default_model.py                       # full build -> atlas_addon/data/
     python tools/build_default_model.py --wheel /tmp/anny/anny-0.6.2-py3-none-any.whl
     python tools/build_default_model.py --out /tmp/m.npz --train 120   # reduced build
+    python tools/build_default_model.py --hands-only                   # refresh only the hand-pose basis
 
 Correctives: the committed file may later carry a ``correctives`` block (tools/train_correctives.py).
 This script never drops it silently: if ``--out`` already holds correctives, pass
@@ -105,6 +106,8 @@ class BuildConfig:
     num_skeleton: int = 16
     ridge: float = 1e-6
     template_iterations: int = 3
+    hand_components: int = 9
+    hand_samples: int = 4000
 
 
 # ------------------------------------------------------------------------------------------------
@@ -379,6 +382,15 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
             "numpy": np.__version__,
         },
     }
+    # --- hand-pose basis (hand_pca_left/right): from the hand presets of atlas_addon.core.hands on
+    # this skeleton (the pinch is solved on it) and random plausible poses around them
+    hands, hand_info = hand_blocks(arrays, meta, cfg)
+    arrays.update(hands)
+    meta["hand_pca"] = hand_info
+    log(
+        f"[build] hand basis: {hand_info['components']} components per hand explain "
+        f"{100 * hand_info['explained_variance']:.1f}% of the training poses ({time.time() - t0:.1f}s)"
+    )
     diag = {
         "seconds": time.time() - t0,
         "fit_joint_error_mm": float(fit_err.mean() * 1e3),
@@ -388,6 +400,15 @@ def build(wheel_path: Path, cfg: BuildConfig, log=print) -> tuple[dict[str, np.n
     }
     log(f"[build] done in {diag['seconds']:.1f}s")
     return arrays, meta, diag
+
+
+def hand_blocks(arrays: dict, meta: dict, cfg: BuildConfig) -> tuple[dict[str, np.ndarray], dict]:
+    """The ``hand_pca_left/right`` blocks (format §4.11) for the model built so far."""
+    from atlas_addon.core import hands
+    from atlas_addon.core.model import Model
+
+    model = Model.from_arrays(arrays, meta)
+    return hands.build_hand_basis(model, cfg.hand_components, cfg.hand_samples, seed=cfg.seed)
 
 
 def build_date() -> str:
@@ -687,6 +708,69 @@ def write_provenance(out: Path, meta: dict, diag: dict, wheel_path: Path) -> Pat
     return path
 
 
+HAND_KEYS_PREFIX = "hand_pca_"
+
+
+def update_hands(out: Path, cfg: BuildConfig, log=print) -> dict:
+    """Recompute only the hand-pose basis blocks of an existing model file ``out`` (in place).
+
+    The hand blocks depend only on the model's skeleton, pose limits and mirror maps, all of which
+    the file already holds, so this gives the same blocks a full build would, without rebuilding
+    (and without re-running the machine-dependent PCAs of the bases). Everything else, including
+    a correctives block, is kept byte for byte; the metadata gains ``hand_pca`` exactly as a full
+    build writes it (so ``exact_content_sha256`` and the rebuild comparison agree with a full build);
+    how the blocks were made is recorded in the provenance sidecar (:func:`update_provenance_sidecar`).
+    """
+    arrays = fmt.read_npz(out)
+    meta = fmt.parse_metadata(arrays)
+    arrays.pop("metadata")
+    for k in [k for k in arrays if k.startswith(HAND_KEYS_PREFIX)]:
+        del arrays[k]
+    prov = meta.setdefault("provenance", {})
+    settings = prov.setdefault("settings", {})
+    cfg = BuildConfig(
+        seed=int(settings.get("seed", cfg.seed)),
+        hand_components=int(settings.get("hand_components", cfg.hand_components)),
+        hand_samples=int(settings.get("hand_samples", cfg.hand_samples)),
+    )
+    hands, info = hand_blocks(arrays, meta, cfg)
+    arrays.update(hands)
+    meta["hand_pca"] = info
+    # the settings a full build now records (BuildConfig gained the hand fields); no other trace in the
+    # metadata, so it equals a full build's and exact_content_sha256 agrees
+    settings["hand_components"] = cfg.hand_components
+    settings["hand_samples"] = cfg.hand_samples
+    prov.pop("hand_pca", None)
+    fmt.write_npz(out, arrays, meta)
+    log(f"[build] {out}: hand basis {info['components']} components per hand ({100 * info['explained_variance']:.1f}%)")
+    return meta
+
+
+def update_provenance_sidecar(out: Path, meta: dict) -> Path | None:
+    """Keep ``<out>.provenance.json`` true after ``--hands-only``: both hashes, the size, the
+    metadata's provenance and how the hand blocks were made."""
+    import hashlib
+
+    side = out.with_suffix(".provenance.json")
+    if not side.is_file():
+        return None
+    prov = json.loads(side.read_text(encoding="utf-8"))
+    prov["sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
+    written = fmt.read_npz(out)
+    prov["exact_content_sha256"] = EQ.exact_content_sha256(written, fmt.parse_metadata(written))
+    prov["size_bytes"] = out.stat().st_size
+    prov["provenance"] = meta.get("provenance", prov.get("provenance"))
+    if "hand_pca" in meta:
+        prov["hand_pca"] = {
+            **meta["hand_pca"],
+            "made_by": "tools/build_default_model.py --hands-only (the full build makes the same blocks)",
+            "date": build_date(),
+            "tool_version": TOOL_VERSION,
+        }
+    side.write_text(json.dumps(prov, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return side
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -703,7 +787,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep-correctives-from", type=Path, help="copy the correctives block of this model file")
     ap.add_argument("--discard-correctives", action="store_true", help="allow overwriting a file that has correctives")
     ap.add_argument("--no-provenance", action="store_true", help="do not write the .provenance.json next to --out")
+    ap.add_argument(
+        "--hands-only",
+        action="store_true",
+        help="recompute only the hand-pose basis blocks of the existing --out file (no wheel needed)",
+    )
     args = ap.parse_args(argv)
+    if args.hands_only:
+        meta = update_hands(args.out, BuildConfig(seed=args.seed))  # the default seed is the build's
+        if not args.no_provenance:
+            side = update_provenance_sidecar(args.out, meta)
+            if side is not None:
+                print(f"[build] updated {side}")
+        return 0
     wheel = args.wheel or fetch_wheel()
     cfg = BuildConfig(train=args.train, seed=args.seed, num_shape=args.shape)
     arrays, meta, diag = build(wheel, cfg)

@@ -11,9 +11,11 @@ import numpy as np
 
 __all__ = [
     "bone_order",
+    "read_armature_pose",
     "read_bone_vectors",
     "read_pose_matrices",
     "read_pose_rotations",
+    "read_rest_matrices",
     "read_rotation_channels",
     "read_values",
     "set_channel_locks",
@@ -119,3 +121,22 @@ def set_channel_locks(armature: bpy.types.Object, location: np.ndarray, scale: n
             pb.lock_location = [bool(a or b) for a, b in zip(pb.lock_location, loc)]
         if sc:
             pb.lock_scale = (True, True, True)
+
+
+def read_armature_pose(armature_eval: bpy.types.Object) -> np.ndarray:
+    """(n, 4, 4) armature-space pose matrices of an evaluated armature, in ``pose.bones`` order."""
+    n = len(armature_eval.pose.bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    armature_eval.pose.bones.foreach_get("matrix", buf)
+    return buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+
+
+def read_rest_matrices(armature: bpy.types.Object) -> np.ndarray:
+    """(n, 4, 4) armature-space rest matrices (``Bone.matrix_local``), in ``pose.bones`` order."""
+    bones = armature.data.bones
+    n = len(bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    bones.foreach_get("matrix_local", buf)
+    mats = buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    order = {b.name: i for i, b in enumerate(bones)}
+    return mats[[order[pb.name] for pb in armature.pose.bones]]
