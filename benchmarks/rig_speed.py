@@ -21,7 +21,10 @@ Measured per row:
   time, so live correctives recompute), then the depsgraph evaluated and the evaluated body's
   vertices read back with ``foreach_get``;
 * **played frame**: ``scene.frame_set`` on an action that keys *every* bone on every frame
-  (random poses within the model's limits), then the vertices read back.
+  (random poses within the model's limits), then the vertices read back. The animation loops, as
+  playback does, so from the second pass on the live correctives find each pose in their memo; the
+  extra row "first pass" measures row 2 with nothing remembered (an animation played the first
+  time, a render).
 
 Then, on the character as built (correctives on): **slider -> evaluated mesh** for a surface shape,
 an expression, a skeleton latent and an attribute (goal <= 16 ms); and a scene of N characters
@@ -251,6 +254,8 @@ def main(argv=None) -> int:
     import atlas_addon
     from atlas_addon import api
     from atlas_addon.core import load_model
+    from atlas_addon.core.correctives import CorrectiveState
+    from atlas_addon.drivers.correctives import evaluator
 
     atlas_addon.register()
     model = load_model(args.model or None)
@@ -310,6 +315,13 @@ def main(argv=None) -> int:
         bpy.context.view_layer.update()
     configs.append(Config(labels[5], scene, bare, bare_body))
 
+    # row 2 again in its own scene, measured with nothing remembered (the first-pass row)
+    scene, rig, body = new_character("first pass")
+    with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+        assign_action(rig, action)
+        bpy.context.view_layer.update()
+    first = Config("first pass", scene, rig, body)
+
     crowd: list[Config] = []
     if args.characters > 0:
         cscene = bpy.data.scenes.new("crowd")
@@ -334,6 +346,7 @@ def main(argv=None) -> int:
     frame_samples: dict[str, list[float]] = {c.label: [] for c in configs}
     crowd_pose: list[float] = []
     crowd_frame: list[float] = []
+    first_pass: list[tuple] = []
     for _round in range(args.rounds):
         for cfg in configs:  # pose changes need the action off (else the pose is the action's)
             ad = cfg.rig.animation_data
@@ -341,6 +354,14 @@ def main(argv=None) -> int:
             measure_pose(cfg, args.repeat)
             assign_action(cfg.rig, action)
             frame_samples[cfg.label] += measure_frames(cfg, args.frames, args.repeat)
+        # the correctives on a first pass: nothing remembered (an animation played the first time, a render)
+        keep = CorrectiveState.MEMO_BYTES
+        CorrectiveState.MEMO_BYTES = 0
+        evaluator.clear_memos(first.rig)
+        try:
+            first_pass += measure_frames(first, args.frames, args.repeat)
+        finally:
+            CorrectiveState.MEMO_BYTES = keep
         if crowd:
             for c in crowd:
                 c.rig.animation_data.action = None
@@ -395,6 +416,11 @@ def main(argv=None) -> int:
             f"{v[2]:8.2f} /{v[3]:6.2f} ms {v[2] / ref[2]:5.2f}x /{v[3] / ref[3]:5.2f}x"
         )
     on = rows[configs[1].label]
+    fp = [_median_ms(first_pass, 0), _median_ms(first_pass, 1)]
+    print(
+        f"{'  on, played frame, first pass':34}{'':30}{fp[0]:8.2f} /{fp[1]:6.2f} ms {fp[0] / ref[2]:5.2f}x /"
+        f"{fp[1] / ref[3]:5.2f}x   (nothing remembered: each pose evaluated by the network)"
+    )
     print(
         f"\ngoal: live correctives on <= 2.0x bare: pose change {on[0] / ref[0]:.2f}x wall / "
         f"{on[1] / ref[1]:.2f}x cpu, "

@@ -17,6 +17,7 @@ incrementally: a group is recomputed only when one of its input joints changed.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -233,8 +234,15 @@ class CorrectiveState:
     groups changed: playback) compares and replaces them in one operation.
     """
 
+    #: bytes of full evaluations remembered per state (~190 poses of the default body, 8 s at 24 fps):
+    #: playback that loops over the same frames evaluates each pose once
+    MEMO_BYTES = 32 << 20
+
     def __init__(self, net: CorrectiveNetwork):
         self.net = net
+        self._memo: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._memo_bytes = 0
+        self.memo_hits = 0
         self.features = np.zeros((net.feature_joints.size, 6))
         self._starts = np.concatenate([[0], np.cumsum([g.w2.shape[0] for g in net.groups])]).astype(np.int64)
         self.hidden_flat = np.zeros(int(self._starts[-1]))
@@ -286,14 +294,8 @@ class CorrectiveState:
         many = changed_inputs.size > len(net.groups_of_input) // 4
         groups = [] if many else sorted({g for i in changed_inputs for g in net.groups_of_input[int(i)]})
         if many or len(groups) > max(8, len(net.groups) // 4):  # most groups touched: batched is faster
-            h_all = net.hidden_all(self.features)
             self.last_groups_recomputed = len(net.groups) if many else len(groups)
-            changed = not np.array_equal(h_all, self.hidden_flat)
-            if changed:
-                self.hidden_flat[:] = h_all
-                self.delta = net.offsets_from_hidden(h_all) if h_all.any() else np.zeros_like(self.delta)
-            self.last_changed = changed
-            return changed
+            return self._full(self.features)
         any_delta = False
         for g in groups:
             h_new = net.group_hidden(g, self.features)
@@ -310,3 +312,39 @@ class CorrectiveState:
             self.delta[:] = 0.0
         self.last_changed = any_delta
         return any_delta
+
+    def _full(self, feats: np.ndarray) -> bool:
+        """Every group from ``feats`` in one batched pass, remembered by the exact features (a pure
+        function of them: a pose seen before, e.g. a looping playback, costs a lookup)."""
+        key = feats.tobytes()
+        hit = self._memo.get(key)
+        if hit is not None:
+            self._memo.move_to_end(key)
+            self.memo_hits += 1
+            h_all, delta32 = hit
+        else:
+            h_all = self.net.hidden_all(feats)
+            delta = self.net.offsets_from_hidden(h_all) if h_all.any() else np.zeros_like(self.delta)
+            delta32 = delta.astype(np.float32)
+            self._remember(key, h_all, delta32)
+        changed = not np.array_equal(h_all, self.hidden_flat)
+        if changed:
+            self.hidden_flat[:] = h_all
+            self.delta = delta32.astype(np.float64) if hit is not None else delta
+        self.last_changed = changed
+        return changed
+
+    def clear_memo(self) -> None:
+        """Forget the remembered full evaluations (memory; benchmarks of first passes)."""
+        self._memo.clear()
+        self._memo_bytes = 0
+
+    def _remember(self, key: bytes, h_all: np.ndarray, delta32: np.ndarray) -> None:
+        size = len(key) + h_all.nbytes + delta32.nbytes
+        if size > self.MEMO_BYTES:
+            return
+        self._memo[key] = (h_all, delta32)
+        self._memo_bytes += size
+        while self._memo_bytes > self.MEMO_BYTES:
+            old_key, (h, d) = self._memo.popitem(last=False)
+            self._memo_bytes -= len(old_key) + h.nbytes + d.nbytes

@@ -86,6 +86,14 @@ class _Guard:
     sweep_queued = False
 
 
+def clear_memos(rig=None) -> None:
+    """Forget the remembered full evaluations (``CorrectiveState`` memo) of one character, or of all
+    (memory; benchmarks that measure a first playback pass)."""
+    entries = ENTRIES.values() if rig is None else [e for e in (ENTRIES.get(rig.session_uid),) if e is not None]
+    for e in entries:
+        e.live.state.clear_memo()
+
+
 def mark_dirty() -> None:
     for e in ENTRIES.values():
         e.dirty = True
@@ -519,14 +527,15 @@ def _verify(scene, depsgraph) -> None:
     for rig in _scene_rigs(scene):
         try:
             e = ENTRIES.get(rig.session_uid)
+            if updated is not None and rig.session_uid not in updated and e is not None and not e.dirty:
+                e.fresh = False
+                continue  # not evaluated by this update: its pose did not change
             if e is not None and e.fresh and not e.dirty:
                 e.fresh = False
                 if _constraint_count(rig) == e.constraints:
                     continue  # predicted from channels that alone define the pose (no constraints, NLA
                     # or rotation drivers: _rig_is_predictable): the evaluated pose is the predicted one
                 e.predictable = None  # a constraint was added or removed: check the evaluated pose
-            if updated is not None and rig.session_uid not in updated and e is not None and not e.dirty:
-                continue  # not evaluated by this update: its pose did not change
             got = _entry(rig)
             if got is None:
                 continue
@@ -646,5 +655,6 @@ def stats(rig) -> dict | None:
         "updates": e.live.updates,
         "skipped": e.live.skipped,
         "groups_recomputed": e.groups_recomputed,
+        "memo_hits": e.live.state.memo_hits,
         "sink": CorrectiveTarget.NODES if e.helper_name else CorrectiveTarget.SHAPE_KEY,
     }
