@@ -41,7 +41,7 @@ def _stats(samples: list[float]) -> str:
 class _Layout:
     def __getattr__(self, name):
         def call(*a, **k):
-            return _Layout() if name in ("row", "column", "box", "split") else SimpleNamespace()
+            return _Layout()  # sub-layouts (row, grid_flow, ...) and operator properties alike
 
         return call
 

@@ -29,7 +29,9 @@ Measured per row:
 Then, on the character as built (correctives on): **slider -> evaluated mesh** for a surface shape,
 an expression, a skeleton latent and an attribute (goal <= 16 ms); and a scene of N characters
 (default 10, correctives on, all animated): one pose change on one of them, and a played frame of
-all of them divided by N (per-character cost; goal: flat, i.e. ratio ~1 to the single character).
+all of them divided by N (per-character cost; goal: flat, i.e. ratio ~1 to the single character),
+with N bare copies in another scene as the reference for what Blender's own depsgraph adds when a
+scene grows.
 
 Ratios are to row 6 (goal: row 2 <= 2.0x for both pose change and played frame). The parity of
 row 2 with ``Model.forward`` (correctives on) is printed as a sanity check. Medians over every
@@ -257,6 +259,8 @@ def main(argv=None) -> int:
     from atlas_addon.core.correctives import CorrectiveState
     from atlas_addon.drivers.correctives import evaluator
 
+    has_memo = hasattr(CorrectiveState, "MEMO_BYTES")  # (the script also runs on older versions)
+
     atlas_addon.register()
     model = load_model(args.model or None)
     preset = (model.preset_names or [None])[0]
@@ -323,6 +327,7 @@ def main(argv=None) -> int:
     first = Config("first pass", scene, rig, body)
 
     crowd: list[Config] = []
+    bare_crowd: list[Config] = []
     if args.characters > 0:
         cscene = bpy.data.scenes.new("crowd")
         names = list(model.preset_names) or [None]
@@ -333,6 +338,14 @@ def main(argv=None) -> int:
                 assign_action(rig, action)
                 crowd.append(Config(f"crowd {n}", cscene, rig, api.body_of(rig)))
             bpy.context.view_layer.update()
+        # the reference crowd: as many bare copies in a scene of their own (what Blender itself adds)
+        bscene = bpy.data.scenes.new("bare crowd")
+        for n, c in enumerate(crowd):
+            with c.override():
+                b, bb = bare_copy(c.rig, c.body, bscene)
+            b.location = (1.0 * n, 0.0, 0.0)
+            bare_crowd.append(Config(f"bare crowd {n}", bscene, b, bb))
+        bscene.view_layers[0].update()
     print(f"set-up {time.perf_counter() - t_build:.1f} s; measuring {args.rounds} rounds x {args.repeat} samples")
 
     # parity sanity check of the real configuration (correctives on), on a posed frame
@@ -345,6 +358,7 @@ def main(argv=None) -> int:
     # interleaved rounds: every configuration measured in every round
     frame_samples: dict[str, list[float]] = {c.label: [] for c in configs}
     crowd_pose: list[float] = []
+    bare_crowd_pose: list[float] = []
     crowd_frame: list[float] = []
     first_pass: list[tuple] = []
     for _round in range(args.rounds):
@@ -355,21 +369,24 @@ def main(argv=None) -> int:
             assign_action(cfg.rig, action)
             frame_samples[cfg.label] += measure_frames(cfg, args.frames, args.repeat)
         # the correctives on a first pass: nothing remembered (an animation played the first time, a render)
-        keep = CorrectiveState.MEMO_BYTES
-        CorrectiveState.MEMO_BYTES = 0
-        evaluator.clear_memos(first.rig)
+        keep = getattr(CorrectiveState, "MEMO_BYTES", 0)
+        if has_memo:
+            CorrectiveState.MEMO_BYTES = 0
+            evaluator.clear_memos(first.rig)
         try:
             first_pass += measure_frames(first, args.frames, args.repeat)
         finally:
-            CorrectiveState.MEMO_BYTES = keep
+            if has_memo:
+                CorrectiveState.MEMO_BYTES = keep
         if crowd:
             for c in crowd:
                 c.rig.animation_data.action = None
             for k in range(args.repeat):
-                c = crowd[k % len(crowd)]
-                before = len(c.pose)
-                measure_pose(c, 1)
-                crowd_pose += c.pose[before:]
+                for group, out in ((crowd, crowd_pose), (bare_crowd, bare_crowd_pose)):
+                    c = group[k % len(group)]
+                    before = len(c.pose)
+                    measure_pose(c, 1)
+                    out += c.pose[before:]
             for c in crowd:
                 assign_action(c.rig, action)
             n = len(crowd)
@@ -429,10 +446,15 @@ def main(argv=None) -> int:
     if crowd:
         cp = [_median_ms(crowd_pose, k) for k in (0, 1)]
         cf = [_median_ms(crowd_frame, k) for k in (0, 1)]
+        bp = [_median_ms(bare_crowd_pose, k) for k in (0, 1)]
         print(
             f"{len(crowd)} characters in one scene (correctives on): pose change of one {cp[0]:.2f} / {cp[1]:.2f} ms "
             f"({cp[0] / on[0]:.2f}x / {cp[1] / on[1]:.2f}x the single character); played frame of all, per "
             f"character {cf[0]:.2f} / {cf[1]:.2f} ms ({cf[0] / on[2]:.2f}x / {cf[1] / on[3]:.2f}x the single character)"
+        )
+        print(
+            f"{len(bare_crowd)} bare copies in one scene (reference): pose change of one {bp[0]:.2f} / {bp[1]:.2f} ms "
+            f"({bp[0] / ref[0]:.2f}x / {bp[1] / ref[1]:.2f}x the single bare copy: Blender's own growth)"
         )
     print("\nslider -> evaluated mesh (as built, correctives on; goal <= 16 ms), wall / cpu:")
     for name, samples in slider_rows:
@@ -441,6 +463,8 @@ def main(argv=None) -> int:
             f"   (slowest {1e3 * max(s[0] for s in samples):.2f} ms)"
         )
     print(f"\nparity (correctives on, played frame) with Model.forward: {parity:.2e} m")
+    print(f"live correctives of row 2: {evaluator.stats(src.rig)}")
+    print(f"add-on: {Path(atlas_addon.__file__).resolve().parent}")
     return 0
 
 
