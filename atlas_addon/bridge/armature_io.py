@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import bpy
 import numpy as np
+from mathutils import Matrix
 
 __all__ = [
     "bone_order",
+    "create_bones",
     "read_pose_matrices",
     "read_pose_rotations",
     "read_values",
     "set_rotation_mode",
+    "write_pose_channels",
     "write_pose_rotations",
     "write_values",
 ]
@@ -74,3 +77,100 @@ def read_values(collection, prop: str = "value") -> np.ndarray:
     if len(collection):
         collection.foreach_get(prop, out)
     return out.astype(np.float64)
+
+
+def _mode_set(context, obj, view_layer, mode: str) -> None:
+    view_layer.objects.active = obj  # mode_set acts on the view layer's active object
+    with context.temp_override(
+        active_object=obj,
+        object=obj,
+        view_layer=view_layer,
+        selected_objects=[obj],
+        selected_editable_objects=[obj],
+    ):
+        bpy.ops.object.mode_set(mode=mode)
+
+
+def _roll_errors(armature: bpy.types.Object, names, matrices: np.ndarray) -> np.ndarray:
+    """Per bone, the rotation about its own Y axis by which Blender's rest matrix misses the target."""
+    bones = armature.data.bones
+    out = np.zeros(len(names))
+    for k, n in enumerate(names):
+        e = matrices[k, :3, :3].T @ np.array(bones[n].matrix_local, dtype=np.float64)[:3, :3]
+        out[k] = 0.5 * (e[0, 2] - e[2, 0])
+    return out
+
+
+def _twisted(matrix: np.ndarray, angle: float) -> Matrix:
+    c, s = np.cos(angle), np.sin(angle)
+    ry = np.array([[c, 0.0, s, 0.0], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    return Matrix((matrix @ ry).tolist())
+
+
+def create_bones(
+    context,
+    armature: bpy.types.Object,
+    view_layer,
+    names,
+    parents: np.ndarray,
+    matrices: np.ndarray,
+    lengths: np.ndarray,
+    tolerance: float = 5e-7,
+    max_passes: int = 2,
+) -> float:
+    """Create bones with exact rest matrices in one Edit-mode pass; returns the worst rest-roll error.
+
+    ``matrices`` (J, 4, 4) are rigid armature-space rest frames (bone +Y = the frame's +Y), parents
+    precede children, nothing is connected or auto-oriented. Blender stores a bone as head/tail/roll
+    and loses ~1e-5 rad of roll for bones pointing near -Y; the error is systematic, so up to
+    ``max_passes`` extra passes set those matrices pre-twisted by the measured error (the rig
+    builder does the same for the character's template rest)."""
+    matrices = np.asarray(matrices, dtype=np.float64)
+    _mode_set(context, armature, view_layer, "EDIT")
+    try:
+        ebs = armature.data.edit_bones
+        created = []
+        for n, length in zip(names, lengths):
+            eb = ebs.new(n)
+            eb.head = (0.0, 0.0, 0.0)
+            eb.tail = (0.0, float(length), 0.0)
+            created.append(eb)
+        for k, eb in enumerate(created):
+            p = int(parents[k])
+            if p >= 0:
+                eb.parent = created[p]
+            eb.use_connect = False
+            eb.matrix = Matrix(matrices[k].tolist())
+            eb.use_deform = True
+            eb.use_inherit_rotation = True
+            eb.use_local_location = True
+            eb.inherit_scale = "FULL"
+    finally:
+        _mode_set(context, armature, view_layer, "OBJECT")
+    err = _roll_errors(armature, names, matrices)
+    correction = np.zeros_like(err)
+    for _ in range(max_passes):
+        if np.abs(err).max(initial=0.0) <= tolerance:
+            break
+        correction -= err
+        _mode_set(context, armature, view_layer, "EDIT")
+        try:
+            ebs = armature.data.edit_bones
+            for n, m, c in zip(names, matrices, correction):
+                ebs[n].matrix = _twisted(m, c)
+        finally:
+            _mode_set(context, armature, view_layer, "OBJECT")
+        err = _roll_errors(armature, names, matrices)
+    return float(np.abs(err).max(initial=0.0))
+
+
+def write_pose_channels(armature: bpy.types.Object, order: np.ndarray, quats_wxyz: np.ndarray, locs: np.ndarray) -> None:
+    """Quaternion rotations (J, 4) w-first and locations (J, 3) in joint order onto the pose bones
+    (rotation mode QUATERNION, scale 1)."""
+    pbs = armature.pose.bones
+    for pb in pbs:
+        if pb.rotation_mode != "QUATERNION":
+            pb.rotation_mode = "QUATERNION"
+    pbs.foreach_set("rotation_quaternion", np.ascontiguousarray(quats_wxyz[order], dtype=np.float32).reshape(-1))
+    pbs.foreach_set("location", np.ascontiguousarray(locs[order], dtype=np.float32).reshape(-1))
+    pbs.foreach_set("scale", np.ones(len(pbs) * 3, dtype=np.float32))
