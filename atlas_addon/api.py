@@ -28,6 +28,7 @@ from .core import rigplan as rp
 from .core.errors import AtlasError, AtlasModelError, ParamsError
 from .core.measure import Measurements, measure
 from .drivers.correctives import bake, evaluator
+from .export import exporter
 from .rig import builder
 
 __all__ = [
@@ -41,8 +42,10 @@ __all__ = [
     "create_human",
     "evaluated_joint_matrices",
     "evaluated_vertices",
+    "export_character",
     "find_characters",
     "get_params",
+    "keyframe_params",
     "measurements",
     "model_of",
     "pose_preset",
@@ -156,6 +159,13 @@ def set_params(armature, params: Params | dict, pose: bool = True, transform: bo
     if isinstance(params, dict):
         params = Params.from_dict(params)
     character.set_params(_rig(armature), params, pose=pose, transform=transform)
+
+
+def keyframe_params(armature, frame: float, identity: bool = False) -> int:
+    """Keyframe the character's current parameters at ``frame``: every joint rotation, the object's
+    location and rotation and the expressions (and with ``identity`` the shape, skeleton latents and
+    attributes). Returns the number of keyframes written."""
+    return character.keyframe_params(_rig(armature), frame, identity)
 
 
 def reset_params(armature, groups=("shape", "expression", "skeleton", "attributes", "pose")) -> None:
@@ -293,3 +303,29 @@ def repair_correctives(armature) -> bool:
 
 def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
+
+
+# ------------------------------------------------------------------ export
+def export_character(
+    armature,
+    path,
+    format: str = "FBX",
+    preset: str | None = None,
+    context=None,
+    verbose: bool = False,
+    **options,
+) -> exporter.ExportResult:
+    """Write the character for an animation pipeline (docs/export.md).
+
+    format : 'FBX', 'GLTF' (.glb / .gltf) or 'USD' (.usdc / .usda / .usd)
+    preset : 'UNITY', 'UNREAL' (FBX), 'WEB' (glTF), 'USD'; None = the format's default
+    path : a file, or a folder (the preset names the file ``{character}{suffix}.{ext}``)
+    options : ``animation`` (bool), ``frame_start``/``frame_end``/``frame_step``, ``correctives``
+        ('AUTO' = as the character shows them, 'ON', 'OFF'), ``exact``, ``expressions``,
+        ``shape_targets``, ``usd_points``, ``threshold``
+
+    The character is never modified. Raises ``ExportError`` (an ``AtlasError``) for bad settings or
+    an unwritable path, ``AtlasModelError`` when the character's model cannot be loaded."""
+    return exporter.export_character(
+        context or bpy.context, _rig(armature), path, format, preset, verbose=verbose, **options
+    )

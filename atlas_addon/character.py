@@ -27,6 +27,7 @@ __all__ = [
     "get_params",
     "is_rig",
     "iter_rigs",
+    "keyframe_params",
     "model_for",
     "preset_names_for",
     "resolve_model",
@@ -227,6 +228,28 @@ def set_params(rig, params: Params, model=None, pose: bool = True, transform: bo
     body = body_of(rig)
     if body is not None and body.data.shape_keys is not None:
         body.data.shape_keys.update_tag()
+
+
+def keyframe_params(rig, frame: float, identity: bool = False) -> int:
+    """Insert keyframes for the current parameters at ``frame`` (pose bones in their rotation mode,
+    object location/rotation, expressions; the identity collections with ``identity``)."""
+    n = 0
+    for pb in rig.pose.bones:
+        prop = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(
+            pb.rotation_mode, "rotation_euler"
+        )
+        pb.keyframe_insert(prop, frame=frame)
+        n += 1
+    rig.keyframe_insert("location", frame=frame)
+    rig.keyframe_insert("rotation_euler", frame=frame)
+    n += 2
+    a = rig.atlas
+    colls = [a.expression] + ([a.shape, a.skeleton, a.attributes] if identity else [])
+    for coll in colls:
+        for item in coll:
+            item.keyframe_insert("value", frame=frame)
+            n += 1
+    return n
 
 
 def apply_corrective_flag(rig) -> None:

@@ -22,6 +22,7 @@ from bpy.props import (
 )
 
 from . import character
+from .core import export_plan as _ep
 from .core import rigplan as _rp
 from .drivers.correctives import evaluator
 
@@ -198,6 +199,64 @@ def _on_scene_model_path(self, context):
     clear_preset_cache()
 
 
+_EXPORT_PRESET_ITEMS: dict[str, list] = {}
+
+
+def export_preset_items(self, context):
+    """Export presets that apply to ``self.format`` (the format's default first)."""
+    fmt = getattr(self, "format", "FBX")
+    items = _EXPORT_PRESET_ITEMS.get(fmt)
+    if items is None:
+        names = [n for n, p in _ep.PRESETS.items() if fmt in p.formats]
+        names.sort(key=lambda n: n != _ep.default_preset(fmt))
+        items = [(n, _ep.PRESETS[n].label, _ep.PRESETS[n].description) for n in names]
+        _EXPORT_PRESET_ITEMS[fmt] = items  # keep references alive (Blender requires it for dynamic enums)
+    return items
+
+
+EXPORT_FORMAT_ITEMS = [
+    ("FBX", "FBX", "Autodesk FBX (.fbx): Unity, Unreal, Maya, MotionBuilder"),
+    ("GLTF", "glTF", "glTF 2.0 binary (.glb): web viewers, Godot, Babylon, three.js"),
+    ("USD", "USD", "Universal Scene Description (.usdc): render and DCC pipelines"),
+]
+EXPORT_CORRECTIVE_ITEMS = [
+    ("AUTO", "As Shown", "Pose correctives as the character shows them (its live switch)"),
+    ("ON", "On", "Always include the pose correctives"),
+    ("OFF", "Off", "Plain skinning, no pose correctives"),
+]
+
+
+class ATLAS_PG_export(bpy.types.PropertyGroup):
+    """Export settings of the N-panel (per scene; the operator has the same properties)."""
+
+    format: EnumProperty(name="Format", items=EXPORT_FORMAT_ITEMS, default="FBX")
+    preset: EnumProperty(name="Preset", items=export_preset_items, description="Target pipeline")
+    animation: BoolProperty(
+        name="Animation", default=False, description="Export a frame range (else the current frame)"
+    )
+    use_scene_range: BoolProperty(name="Scene Range", default=True, description="Use the scene's frame range")
+    frame_start: IntProperty(name="Start", default=1)
+    frame_end: IntProperty(name="End", default=250)
+    frame_step: IntProperty(name="Step", default=1, min=1)
+    correctives: EnumProperty(name="Pose Correctives", items=EXPORT_CORRECTIVE_ITEMS, default="AUTO")
+    exact: BoolProperty(
+        name="Exact Skinning",
+        default=True,
+        description="Fold the skinning difference into the corrective targets so every exported frame "
+        "equals the character (off: plain skinning of the shaped bind mesh)",
+    )
+    expressions: BoolProperty(name="Expressions", default=True, description="Expressions as named morph targets")
+    shape_targets: BoolProperty(
+        name="Shape Targets", default=False, description="Also the surface shape components as morph targets"
+    )
+    usd_points: BoolProperty(
+        name="Points Cache",
+        default=False,
+        description="USD: time-sampled mesh points (an exact geometry cache) instead of a skeleton",
+    )
+    last_path: StringProperty(name="Last Export", subtype="FILE_PATH", description="File of the last export")
+
+
 class ATLAS_PG_scene(bpy.types.PropertyGroup):
     model_path: StringProperty(
         name="Model File",
@@ -208,6 +267,7 @@ class ATLAS_PG_scene(bpy.types.PropertyGroup):
     preset: EnumProperty(name="Preset", items=_preset_items, description="Identity of new characters")
     use_random: BoolProperty(name="Random", default=False, description="Draw a random identity from the model prior")
     seed: IntProperty(name="Seed", default=0, min=0, description="Random seed")
+    export: PointerProperty(type=ATLAS_PG_export, name="Export", description="Export settings")
 
 
 PROPERTY_CLASSES = (
@@ -217,5 +277,6 @@ PROPERTY_CLASSES = (
     ATLAS_PG_attribute_value,
     ATLAS_PG_ui_group,
     ATLAS_PG_character,
+    ATLAS_PG_export,
     ATLAS_PG_scene,
 )

@@ -1,8 +1,8 @@
 """The one place that knows every bpy class of the add-on.
 
 ``register()`` registers :data:`CLASSES` in order (PropertyGroups → preferences → operators →
-panels), adds the pointer properties and the persistent handlers; ``unregister()`` is its exact
-reverse. Register → unregister → register in one process leaves nothing behind (tested).
+panels), adds the pointer properties, the persistent handlers and the File › Export menu entry;
+``unregister()`` is its exact reverse. Register → unregister → register in one process leaves nothing behind (tested).
 """
 
 import bpy
@@ -60,6 +60,8 @@ def register() -> None:
     for handler_list, fn in HANDLERS:
         if fn not in handler_list:
             handler_list.append(fn)
+    for menu, fn in operators.MENUS:
+        menu.append(fn)
     _registered = True
 
 
@@ -67,6 +69,8 @@ def unregister() -> None:
     global _registered
     if not _registered:
         return
+    for menu, fn in reversed(operators.MENUS):
+        menu.remove(fn)
     for handler_list, fn in reversed(HANDLERS):
         while fn in handler_list:
             handler_list.remove(fn)

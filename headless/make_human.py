@@ -10,8 +10,9 @@ model file; default: the built-in body), ``--params FILE.json`` (full parameters
 format; applied on top of the identity), ``--expression NAME=VALUE`` (repeatable),
 ``--pose rest|a|t|demo``, ``--name``, ``--out DIR``,
 ``--resolution PX`` (preview height, default 1024), ``--no-render``, ``--export fbx,glb,usd``
-(plain Blender exporters; see ``export_files``). Prints progress; exits non-zero with a message on
-errors (a bad model file, an unknown preset, ...).
+(through the export module: Unity FBX, web glTF, USD presets; see ``export_files`` and
+docs/export.md; ``headless/export.py`` has every export option). Prints progress; exits non-zero
+with a message on errors (a bad model file, an unknown preset, ...).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ if str(ROOT) not in sys.path:
 
 POSES = {"rest": "REST", "a": "A_POSE", "t": "T_POSE", "demo": "DEMO"}
 EXPORT_FORMATS = ("fbx", "glb", "usd")
+EXPORT_TARGETS = {"fbx": ("FBX", ".fbx"), "glb": ("GLTF", ".glb"), "usd": ("USD", ".usdc")}
 
 
 def _argv(argv: list[str] | None) -> list[str]:
@@ -74,46 +76,19 @@ def progress(msg: str) -> None:
     print(f"[atlas] {msg}", flush=True)
 
 
-def export_files(rig, formats: list[str], out_dir: Path, stem: str) -> dict[str, str]:
-    """Export the character with Blender's own exporters (armature + mesh with shape keys).
+def export_files(rig, formats: list[str], out_dir: Path, stem: str, verbose: bool = True) -> dict[str, str]:
+    """Export the character through the export module (``api.export_character``, docs/export.md):
+    ``{stem}.fbx`` with the Unity preset, ``{stem}.glb`` with the web preset, ``{stem}.usdc`` with
+    the USD preset; static (the current pose), pose correctives as the character shows them."""
+    from atlas_addon import api
 
-    A basic path for quick interchange; engine-specific settings (axes, shape-key baking, corrective
-    handling) belong to the dedicated export module.
-    """
-    import bpy
-
-    from atlas_addon import character
-
-    body = character.body_of(rig)
-    for o in bpy.context.view_layer.objects:
-        o.select_set(o in (rig, body))
-    bpy.context.view_layer.objects.active = rig
     files: dict[str, str] = {}
     for fmt in formats:
-        path = out_dir / f"{stem}.{fmt}"
-        if fmt == "fbx":
-            bpy.ops.export_scene.fbx(
-                filepath=str(path),
-                use_selection=True,
-                add_leaf_bones=False,
-                bake_anim=False,
-                use_armature_deform_only=True,
-            )
-        elif fmt == "glb":
-            bpy.ops.export_scene.gltf(
-                filepath=str(path),
-                export_format="GLB",
-                use_selection=True,
-                export_morph=True,
-                export_skins=True,
-                export_animations=False,
-            )
-        elif fmt == "usd":
-            path = out_dir / f"{stem}.usdc"
-            bpy.ops.wm.usd_export(
-                filepath=str(path), selected_objects_only=True, export_armatures=True, export_shapekeys=True
-            )
-        files[fmt] = str(path)
+        kind, ext = EXPORT_TARGETS[fmt]
+        res = api.export_character(rig, out_dir / f"{stem}{ext}", kind, verbose=verbose)
+        for w in res.warnings:
+            progress(f"warning: {w}")
+        files[fmt] = res.path
     return files
 
 

@@ -15,6 +15,7 @@ __all__ = [
     "create_bones",
     "read_pose_matrices",
     "read_pose_rotations",
+    "read_rest_matrices",
     "read_values",
     "set_rotation_mode",
     "write_pose_channels",
@@ -164,7 +165,9 @@ def create_bones(
     return float(np.abs(err).max(initial=0.0))
 
 
-def write_pose_channels(armature: bpy.types.Object, order: np.ndarray, quats_wxyz: np.ndarray, locs: np.ndarray) -> None:
+def write_pose_channels(
+    armature: bpy.types.Object, order: np.ndarray, quats_wxyz: np.ndarray, locs: np.ndarray
+) -> None:
     """Quaternion rotations (J, 4) w-first and locations (J, 3) in joint order onto the pose bones
     (rotation mode QUATERNION, scale 1)."""
     pbs = armature.pose.bones
@@ -174,3 +177,16 @@ def write_pose_channels(armature: bpy.types.Object, order: np.ndarray, quats_wxy
     pbs.foreach_set("rotation_quaternion", np.ascontiguousarray(quats_wxyz[order], dtype=np.float32).reshape(-1))
     pbs.foreach_set("location", np.ascontiguousarray(locs[order], dtype=np.float32).reshape(-1))
     pbs.foreach_set("scale", np.ones(len(pbs) * 3, dtype=np.float32))
+
+
+def read_rest_matrices(armature: bpy.types.Object, order: np.ndarray) -> np.ndarray:
+    """(J, 4, 4) armature-space rest matrices (``Bone.matrix_local``) in joint order."""
+    bones = armature.data.bones
+    n = len(bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    bones.foreach_get("matrix_local", buf)
+    mats = buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    # data.bones and pose.bones share their order; ``order`` maps pose bones to joints
+    out = np.empty_like(mats)
+    out[order] = mats
+    return out

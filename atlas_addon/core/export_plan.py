@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -49,9 +50,9 @@ from .rotation import matrix_to_euler_xyz, matrix_to_quat_xyzw, quat_xyzw_to_mat
 from .skinning import SkinSlots
 
 __all__ = [
+    "CORRECTIVE_MODES",
     "CORRECTIVE_TARGET",
     "CORRECTIVE_TARGET_PREFIX",
-    "CORRECTIVE_MODES",
     "FORMATS",
     "FORMAT_EXTENSIONS",
     "PRESETS",
@@ -228,7 +229,7 @@ PRESETS: dict[str, Preset] = {
             unit="m",
             suffix="_unreal",
             extension={"FBX": ".fbx"},
-            exporter={"FBX": {**_FBX_COMMON, "axis_forward": "-Y", "axis_up": "Z", "bake_space_transform": False}},
+            exporter={"FBX": {**_FBX_COMMON, "axis_forward": "Y", "axis_up": "Z", "bake_space_transform": False}},
             notes="Unreal converts the header unit to centimetres on import; morph targets keep their names",
         ),
         Preset(
@@ -334,7 +335,7 @@ class ExportSettings:
         return export_settings(**{**self.__dict__, **changes})
 
 
-def export_settings(format: str, preset: str | None = None, **options) -> ExportSettings:  # noqa: A002
+def export_settings(format: str, preset: str | None = None, **options) -> ExportSettings:
     """Validated :class:`ExportSettings` (typed :class:`ExportError` naming the bad option)."""
     fmt = _format(format)
     name = (preset or default_preset(fmt)).upper()
@@ -615,7 +616,7 @@ def plan_export(
     if not samples:
         raise ExportError("nothing to export: no frames sampled")
     frames = [int(s.frame) for s in samples]
-    if any(b <= a for a, b in zip(frames, frames[1:])):
+    if any(b <= a for a, b in pairwise(frames)):
         raise ExportError("sampled frames must be strictly ascending")
     ident = _identity_only(model, identity)
     corr = bool(correctives_on and model.has_correctives)
@@ -708,7 +709,7 @@ def plan_export(
     else:
         assigner = KeyAssigner()
         for f, c in zip(frames, corr_offsets):
-            k, new = assigner.add(f, c)
+            _key, new = assigner.add(f, c)
             if new:
                 idx, d = _sparse(c, 0.0)
                 nm = f"{CORRECTIVE_TARGET_PREFIX}{f:05d}" if f >= 0 else f"{CORRECTIVE_TARGET_PREFIX}m{-f:05d}"
@@ -776,4 +777,3 @@ def validate_samples(model, samples: Sequence[FrameSample]) -> None:
                 raise ParamsError(f"frame {s.frame}: {f} is not finite")
         if not np.all(np.isfinite(p.global_translation)):
             raise ParamsError(f"frame {s.frame}: global_translation is not finite")
-

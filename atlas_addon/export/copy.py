@@ -59,13 +59,14 @@ def build(
     context,
     plan: ep.ExportPlan,
     model,
-    rig_name: str,
-    body_name: str,
+    names: tuple[str, str, str, str],
     materials=(),
     parent_mesh: bool = True,
     fps: tuple[int, float] = (24, 1.0),
 ) -> ExportCopy:
-    """Build the copy. On any error everything created so far is removed before re-raising."""
+    """Build the copy; ``names`` = (armature object, body object, armature data, mesh data).
+    On any error everything created so far is removed before re-raising."""
+    rig_name, body_name, arm_name, mesh_name = names
     created: list = []
     try:
         scene = bpy.data.scenes.new(SCENE_NAME)
@@ -75,7 +76,7 @@ def build(
         scene.frame_current = plan.frames[0]
         view_layer = scene.view_layers[0]
 
-        arm = bpy.data.armatures.new(f"{rig_name}_armature")
+        arm = bpy.data.armatures.new(arm_name)
         created.append(arm)
         arm.display_type = "OCTAHEDRAL"
         rig = bpy.data.objects.new(rig_name, arm)
@@ -84,13 +85,11 @@ def build(
         view_layer.update()
         sk = plan.skeleton
         with context.temp_override(scene=scene, view_layer=view_layer):
-            roll = armature_io.create_bones(
-                bpy.context, rig, view_layer, sk.names, sk.parents, sk.matrices, sk.lengths
-            )
+            roll = armature_io.create_bones(bpy.context, rig, view_layer, sk.names, sk.parents, sk.matrices, sk.lengths)
         order = armature_io.bone_order(rig, sk.names)
 
         sizes, corners, uvs = rp.mesh_topology(model)
-        me = mesh_io.create_mesh(body_name, plan.bind_vertices, sizes, corners, uvs, smooth=True)
+        me = mesh_io.create_mesh(mesh_name, plan.bind_vertices, sizes, corners, uvs, smooth=True)
         created.append(me)
         for mat in materials:
             me.materials.append(mat)

@@ -180,7 +180,9 @@ class _Gltf:
             out = np.zeros((a.count, n))
         if a.sparse is not None and a.sparse.count:
             s = a.sparse
-            idx = self._view(s.indices.bufferView, s.indices.byteOffset or 0, _COMPONENT[s.indices.componentType], 1, s.count)
+            idx = self._view(
+                s.indices.bufferView, s.indices.byteOffset or 0, _COMPONENT[s.indices.componentType], 1, s.count
+            )
             vals = self._view(s.values.bufferView, s.values.byteOffset or 0, dtype, n, s.count).astype(np.float64)
             out[idx[:, 0].astype(np.int64)] = vals
         if a.normalized and np.issubdtype(dtype, np.integer):
@@ -466,7 +468,9 @@ def _fbx_header(scene) -> dict[str, Any]:
     info = {
         "axes": (int(scene.settings.axes.right), int(scene.settings.axes.up), int(scene.settings.axes.front)),
         "unit_meters": float(scene.settings.unit_meters),
-        "max_node_scale_deviation": max(float(np.abs(np.array(tuple(n.local_transform.scale)) - 1).max()) for n in nodes),
+        "max_node_scale_deviation": max(
+            float(np.abs(np.array(tuple(n.local_transform.scale)) - 1).max()) for n in nodes
+        ),
         "root_rotations": {
             n.name: tuple(n.local_transform.rotation) for n in nodes if n.parent is not None and n.parent.is_root
         },
@@ -492,7 +496,14 @@ def read_fbx(path: str | os.PathLike, frames: list[int], fps: float, animated: b
             "import sys, os; sys.path.insert(0, sys.argv[1]);"
             "from atlas_addon.export.verify import _fbx_child; _fbx_child(*sys.argv[2:]); os._exit(0)"
         )
-        args = [str(ROOT), str(path), json.dumps(list(map(int, frames))), repr(float(fps)), str(int(animated)), str(out)]
+        args = [
+            str(ROOT),
+            str(path),
+            json.dumps(list(map(int, frames))),
+            repr(float(fps)),
+            str(int(animated)),
+            str(out),
+        ]
         proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=600)
         if proc.returncode != 0 or not out.is_file():
             raise RuntimeError(f"ufbx reader failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")

@@ -2,11 +2,14 @@
 never writes data and never raises (a broken model shows a message). Measurements are cached by a
 hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_get`` calls."""
 
+import os
+
 import bpy
 
 from .. import character
 from ..bridge import armature_io
 from ..core import Params
+from ..core import export_plan as ep
 from ..core import rigplan as rp
 from ..core.measure import measure
 from ..log import get_logger, log_once
@@ -279,6 +282,51 @@ class ATLAS_PT_pose(_CharacterPanel, bpy.types.Panel):
             sub.label(text="No pose correctives in this model")
 
 
+class ATLAS_PT_export(_CharacterPanel, bpy.types.Panel):
+    """Export for animation pipelines (the settings live on the scene; File › Export has the same)."""
+
+    bl_idname = "ATLAS_PT_export"
+    bl_label = "Export"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        rig = character.active_rig(context)
+        s = context.scene.atlas.export
+        col = layout.column(align=True)
+        col.prop(s, "format")
+        col.prop(s, "preset")
+        col = layout.column(align=True)
+        col.prop(s, "animation", text="Animation (frame range)")
+        if s.animation:
+            col.prop(s, "use_scene_range")
+            if not s.use_scene_range:
+                row = col.row(align=True)
+                row.prop(s, "frame_start")
+                row.prop(s, "frame_end")
+            col.prop(s, "frame_step")
+        col = layout.column(align=True)
+        if rig.atlas.has_correctives:
+            col.prop(s, "correctives")
+            if s.correctives == "AUTO" and not rig.atlas.correctives:
+                col.label(text="Live correctives are off: not exported", icon="INFO")
+        col.prop(s, "expressions")
+        col.prop(s, "shape_targets")
+        col.prop(s, "exact")
+        if s.format == "USD":
+            col.prop(s, "usd_points")
+        op = layout.operator("atlas.export_character", text="Export…", icon="EXPORT")
+        op.use_scene_settings = True
+        ext = os.path.splitext(s.last_path)[1].lower()
+        if s.last_path and ext in ep.FORMAT_EXTENSIONS.get(s.format, ()):
+            row = layout.row()
+            row.operator_context = "EXEC_DEFAULT"  # no file browser: write the last file again
+            op = row.operator("atlas.export_character", text="Export Again", icon="FILE_REFRESH")
+            op.use_scene_settings = True
+            op.filepath = bpy.path.abspath(s.last_path)
+            layout.label(text=bpy.path.basename(s.last_path), icon="FILE")
+
+
 PANEL_CLASSES = (
     ATLAS_PT_main,
     ATLAS_PT_create,
@@ -287,4 +335,5 @@ PANEL_CLASSES = (
     ATLAS_PT_face,
     ATLAS_PT_measurements,
     ATLAS_PT_pose,
+    ATLAS_PT_export,
 )

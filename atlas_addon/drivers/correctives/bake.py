@@ -1,11 +1,16 @@
-"""Bake live pose correctives of a frame range into keyframed shape keys (for exports).
+"""Bake live pose correctives of a frame range into keyframed shape keys on the character.
 
 Each distinct corrective becomes one shape key ``ATLAS_corrective_bake_<frame>`` (absolute
 coordinates = Basis + offsets) whose value is keyframed 1 on the frames it belongs to and 0 on the
 neighbouring frames (linear interpolation, so sub-frames blend the two adjacent correctives).
-Frames whose corrective equals the previous frame's reuse its key; rest frames need no key.
-FBX, glTF and USD exporters carry keyframed shape-key values. While baked, the live evaluator
-leaves the character alone (its live key is zeroed); clearing the bake switches live evaluation back.
+Frames whose corrective equals the previous frame's reuse its key; rest frames need no key (the
+layout is :mod:`atlas_addon.core.bakeplan`, shared with the exporter). A bake is for playback and
+renders without the live handlers (another machine, a render farm). Files for engines come from
+the export module (``api.export_character``, docs/export.md), which writes its own per-frame
+corrective targets in the exported rest's space: Blender's exporters alone drop or zero these keys
+(the corrective Geometry Nodes modifier makes the FBX exporter write no blend shapes at all).
+While baked, the live evaluator leaves the character alone (its live key is zeroed); clearing the
+bake switches live evaluation back.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from ... import character
 from ...bridge import anim_io
 from ...bridge import corrective_io as cio
 from ...core import rigplan as rp
+from ...core.bakeplan import KeyAssigner
 from ...core.errors import AtlasError
 from ...log import get_logger
 from . import evaluator
@@ -27,7 +33,6 @@ from . import evaluator
 log = get_logger(__name__)
 
 BAKE_PREFIX = "ATLAS_corrective_bake_"
-_SAME = 1e-7  # m: consecutive frames closer than this share a baked key
 
 
 @dataclass
@@ -93,9 +98,8 @@ def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[
     keep_frame = (scene.frame_current, scene.frame_subframe)
     result = BakeResult()
     basis = cio.read_key_coordinates(key.key_blocks[rp.BASIS_KEY])
-    prev_delta: np.ndarray | None = None
-    prev_kb = None
-    assignments: list[tuple[int, object]] = []  # (frame, key block or None)
+    assigner = KeyAssigner()
+    blocks: list = []  # key block of each schedule key
     finished = False
     try:
         for i, f in enumerate(frames):
@@ -103,22 +107,18 @@ def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[
             delta = evaluator.evaluate_now(rig, bpy.context.evaluated_depsgraph_get())
             if delta is None:
                 raise AtlasError(f"'{rig.name}' has no live correctives to bake")
-            if not np.any(delta):
-                kb = None
-            elif prev_delta is not None and prev_kb is not None and np.abs(delta - prev_delta).max() < _SAME:
-                kb = prev_kb
-            else:
+            _key, new = assigner.add(f, delta)
+            if new:
                 kb = body.shape_key_add(name=f"{BAKE_PREFIX}{f:05d}", from_mix=False)
                 kb.slider_min, kb.slider_max = 0.0, 1.0
                 kb.value = 0.0
                 cio.write_key_coordinates(key, kb, basis + delta.reshape(-1).astype(np.float32))
+                blocks.append(kb)
                 result.keys += 1
                 result.max_offset = max(result.max_offset, float(np.linalg.norm(delta, axis=1).max()))
-            prev_delta, prev_kb = delta, kb
-            assignments.append((f, kb))
             result.frames += 1
             yield (i + 1) / len(frames), result
-        _keyframe(key, assignments, frames)
+        _keyframe(key, assigner.schedule, blocks)
         rig.atlas.correctives_baked = True
         finished = True
     finally:
@@ -130,24 +130,11 @@ def iter_bake(rig, frame_start: int, frame_end: int, step: int = 1) -> Iterator[
         key.update_tag()
 
 
-def _keyframe(key, assignments, frames) -> None:
+def _keyframe(key, schedule, blocks) -> None:
     """Value 1 on a key's own frames, 0 on the frames around them (linear in between)."""
-    step = frames[1] - frames[0] if len(frames) > 1 else 1
-    by_key: dict[str, list[int]] = {}
-    for f, kb in assignments:
-        if kb is not None:
-            by_key.setdefault(kb.name, []).append(f)
-    for name, own in by_key.items():
-        kb = key.key_blocks[name]
-        own_set = set(own)
-        marks = {}
-        for f in own:
-            marks[f] = 1.0
-            for g in (f - step, f + step):
-                if g not in own_set:
-                    marks.setdefault(g, 0.0)
-        for f in sorted(marks):
-            kb.value = marks[f]
+    for k, kb in enumerate(blocks):
+        for f, v in schedule.keyframes(k):
+            kb.value = v
             kb.keyframe_insert("value", frame=f)
         kb.value = 0.0
     for fc in anim_io.fcurves(key.animation_data) or ():
