@@ -12,6 +12,17 @@ if [ -z "$PY" ]; then
   done
 fi
 [ -n "$PY" ] || { echo "setup: Python 3.11 is required (bpy 5.0.1 is built for CPython 3.11)" >&2; exit 1; }
+# The Khronos glTF validator (npm) for the export tests, pinned, into .cache/ (idempotent; skipped
+# without npm: the tests that need it then skip with the reason).
+GLTF_VALIDATOR_VERSION="2.0.0-dev.3.10"
+validator_dir=".cache/gltf-validator"
+if command -v npm >/dev/null 2>&1 && ! grep -qs "\"version\": \"$GLTF_VALIDATOR_VERSION\"" \
+    "$validator_dir/node_modules/gltf-validator/package.json"; then
+  echo "setup: installing gltf-validator@$GLTF_VALIDATOR_VERSION into $validator_dir"
+  mkdir -p "$validator_dir"
+  (cd "$validator_dir" && npm install --silent --no-audit --no-fund --no-save "gltf-validator@$GLTF_VALIDATOR_VERSION" >/dev/null) \
+    || echo "setup: warning: could not install gltf-validator (the glTF validation tests will skip)" >&2
+fi
 stamp=".venv/.requirements.sha256"
 want="$(sha256sum requirements.txt | cut -d' ' -f1)"
 if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then

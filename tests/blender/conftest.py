@@ -47,6 +47,12 @@ def _default_path_or_skip():
     return str(path)
 
 
+@pytest.fixture(scope="session")
+def default_body_path():
+    """Path of the default body (skipped / failed loudly when missing, as above)."""
+    return _default_path_or_skip()
+
+
 @pytest.fixture(params=["test_model", "default_body"])
 def model_path(request, test_model_path):
     """Path of each model the Blender layer is checked on."""

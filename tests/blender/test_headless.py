@@ -145,3 +145,48 @@ def test_headless_on_each_model_with_usd(model_path, model, tmp_path):
     skel = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
     joints = [str(j).split("/")[-1] for j in skel.GetJointsAttr().Get()]
     assert sorted(joints) == sorted(model.joint_names)
+
+
+def test_main_job_exports_pass_the_independent_readers(tmp_path):
+    """The exact command of the README (scripts/main.sh; preview render on, which hides the rig
+    just before the exports) writes FBX/glTF/USD that the readers see as the character."""
+    from atlas_addon.core import Params, load_model
+    from atlas_addon.core import export_plan as ep
+    from atlas_addon.export import verify
+
+    out = tmp_path / "main"
+    proc = subprocess.run(
+        ["bash", str(ROOT / "scripts" / "main.sh"), "--out", str(out), "--resolution", "128"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((out / "ATLAS.json").read_text())
+    files = summary["files"]
+    assert {Path(files[k]).name for k in ("fbx", "glb", "usd")} == {"ATLAS.fbx", "ATLAS.glb", "ATLAS.usdc"}
+    model = load_model()
+    p = Params.from_dict(summary["params"])
+    ref = model.forward(p).vertices
+    bind = model.forward(
+        Params(shape=p.shape, skeleton=p.skeleton, skeletal_attributes=p.skeletal_attributes), correctives=False
+    ).vertices
+    smile = model.expression_names.index("mouthSmileLeft")
+    for rb in (
+        verify.read_usd(files["usd"], [1]),
+        verify.read_gltf(files["glb"], bind, [1]),
+        verify.read_fbx(files["fbx"], [1], 24, False),
+    ):
+        assert verify.max_error(rb, [ref]) <= 1e-4, rb.reader
+        assert len(rb.joint_names) == 77 and set(model.expression_names) <= set(rb.morph_names), rb.reader
+        w = dict(zip(rb.morph_names, rb.morph_weights[0]))
+        assert w[model.expression_names[smile]] == pytest.approx(0.35, abs=1e-6), rb.reader
+        assert w[ep.CORRECTIVE_TARGET] == pytest.approx(1.0), rb.reader
+    usd = verify.read_usd(files["usd"], [1])
+    assert usd.info["skeletons"] == 1 and usd.info["animation_bound"]  # the hidden-rig bug is gone
+    if verify.find_gltf_validator() is not None:
+        issues = verify.validate_gltf(files["glb"])["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0
+    fbx = verify.read_fbx(files["fbx"], [1], 24, False)
+    assert fbx.info["max_node_scale_deviation"] < 1e-5
