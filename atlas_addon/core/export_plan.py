@@ -444,7 +444,7 @@ class ExportPlan:
     weights: np.ndarray  # (F, T) float64: morph-target weights per frame
     correctives_on: bool
     schedule: BakeSchedule | None = None  # corrective keys of an animation
-    max_plan_error: float = 0.0  # m: worst |plan_lbs - Model.forward| over the frames (self-check)
+    max_plan_error: float = 0.0  # m: worst |LBS of the written data - Model.forward| over the frames
     max_compensation: float = 0.0  # m: largest skinning-difference term folded into the correctives
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -656,6 +656,7 @@ def plan_export(
     corr_offsets: list[np.ndarray | None] = []
     fixed_weights = np.zeros((len(samples), num_fixed))
     max_comp = 0.0
+    max_err = 0.0
     inv_rest = _inv_rigid(skel.matrices)
     for i, sample in enumerate(samples):
         p = _frame_params(model, ident, sample.params)
@@ -675,10 +676,11 @@ def plan_export(
                 fixed_weights[i, t] = p.expression[m]
                 tg = targets[t]
                 x[tg.indices] += p.expression[m] * tg.deltas.astype(np.float64)
+        # the file's skinning transform per vertex: Σ w P E⁻¹ (P rebuilt from the written quaternions)
+        a = (posed_from_basis(skel, rotations[i], locations[i]) @ inv_rest)[:, :3, :]
+        blend = slots.blend(a.reshape(-1, 12).astype(np.float64)).reshape(-1, 3, 4)
         if settings.exact:
             # the bind-space vertex whose LBS with the exported skeleton equals the model's vertex
-            a = (posed_from_basis(skel, rotations[i], locations[i]) @ inv_rest)[:, :3, :]
-            blend = slots.blend(a.reshape(-1, 12).astype(np.float64)).reshape(-1, 3, 4)
             rhs = out.vertices.astype(np.float64) - blend[:, :, 3]
             target = np.linalg.solve(blend[:, :, :3], rhs[..., None])[..., 0]
             c = target - x
@@ -696,6 +698,10 @@ def plan_export(
                         c[verts] += sigma[verts] * p.expression[m] * d
         c[np.abs(c).max(axis=1) <= settings.threshold] = 0.0
         corr_offsets.append(c if np.any(c) else None)
+        # self-check: what a reader computes from the written (float32) data vs the model
+        xf = x + c.astype(np.float32)
+        pred = np.einsum("vij,vj->vi", blend[:, :, :3], xf) + blend[:, :, 3]
+        max_err = max(max_err, float(np.abs(pred - out.vertices).max()))
 
     schedule: BakeSchedule | None = None
     corr_targets: list[MorphTarget] = []
@@ -736,11 +742,7 @@ def plan_export(
         schedule=schedule,
         max_compensation=max_comp,
     )
-    err = 0.0
-    for i, p in enumerate(frame_params):  # self-check: the plan's own LBS against the model
-        ref = model.forward(p, correctives=corr).vertices
-        err = max(err, float(np.abs(plan_lbs(plan, i) - ref).max()))
-    plan.max_plan_error = err
+    plan.max_plan_error = max_err
     plan.info = {
         "scales_baked": (float(skel.scales.min()), float(skel.scales.max())),
         "targets": {k: len(plan.target_names(k)) for k in ("expression", "shape", "corrective")},
