@@ -107,7 +107,9 @@ def main() -> int:
         _label(bpy, scene, sub, x, y, 0.0, text_mat, size=0.06)
     pts = np.concatenate(all_pts)
     pts = np.concatenate([pts, [[0.0, float(ref[:, 1].min()) - 0.55, -0.02]]])
-    setup_preview(scene, pts, resolution=args.resolution, aspect=len(figures) * 0.5, azimuth_deg=-8.0, elevation_deg=7.0)
+    setup_preview(
+        scene, pts, resolution=args.resolution, aspect=len(figures) * 0.5, azimuth_deg=-8.0, elevation_deg=7.0
+    )
     render_png(scene, args.out)
     print(f"wrote {args.out}")
     return 0

@@ -36,6 +36,7 @@ __all__ = [
     "read_gltf",
     "read_usd",
     "validate_gltf",
+    "vertex_normals",
 ]
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,13 +56,20 @@ class ReadBack:
     morph_names: list[str]
     morph_weights: list[np.ndarray] = field(default_factory=list)  # per frame (T,)
     info: dict[str, Any] = field(default_factory=dict)
+    alternatives: dict[int, list[int]] = field(default_factory=dict)  # file vertex -> coincident model vertices
 
 
 def max_error(readback: ReadBack, references: list[np.ndarray]) -> float:
-    """Worst vertex distance (m) between the file and reference vertices (V, 3) per frame."""
+    """Worst vertex distance (m) between the file and reference vertices (V, 3) per frame. A file
+    vertex whose bind position is shared by several model vertices that nothing else tells apart
+    (``alternatives``) counts with the closest of them."""
     err = 0.0
     for pts, ref in zip(readback.points, references, strict=True):
-        err = max(err, float(np.linalg.norm(pts - np.asarray(ref)[readback.vertex_map], axis=1).max()))
+        ref = np.asarray(ref)
+        d = np.linalg.norm(pts - ref[readback.vertex_map], axis=1)
+        for i, cands in readback.alternatives.items():
+            d[i] = min(float(np.linalg.norm(pts[i] - ref[c])) for c in cands)
+        err = max(err, float(d.max()))
     return err
 
 
@@ -223,12 +231,20 @@ def _sample(times: np.ndarray, values: np.ndarray, t: float, interpolation: str)
     return (1 - a) * values[k - 1] + a * values[k]
 
 
-def read_gltf(path: str | os.PathLike, bind_reference: np.ndarray, frames: list[int] | None = None) -> ReadBack:
+def read_gltf(
+    path: str | os.PathLike,
+    bind_reference: np.ndarray,
+    frames: list[int] | None = None,
+    skin: tuple[list[str], np.ndarray] | None = None,
+    faces: np.ndarray | None = None,
+) -> ReadBack:
     """Skin the file's mesh with numpy from its own accessors.
 
     ``bind_reference`` (V, 3): the model's bind vertices in Blender space, used to map the file's
-    vertices (split at UV seams) to model vertices. ``frames``: the exported frames; an animated
-    file is evaluated at its animation's sample times (one per frame, in order), a static file once."""
+    vertices (split at UV seams) to model vertices; ``skin`` = (joint names, dense (V, J) weights)
+    and ``faces`` (triangles, for normals) of the model tell coincident vertices apart.
+    ``frames``: the exported frames; an animated file is evaluated at its animation's sample times
+    (one per frame, in order), a static file once."""
     gl = _Gltf(path)
     g = gl.g
     parent = {c: i for i, n in enumerate(g.nodes) for c in (n.children or [])}
@@ -253,9 +269,9 @@ def read_gltf(path: str | os.PathLike, bind_reference: np.ndarray, frames: list[
     weights = np.concatenate(weight_sets, axis=1)
     targets = [gl.accessor(t["POSITION"]) for t in (prim.targets or [])]
     names = list((mesh.extras or {}).get("targetNames", [])) if isinstance(mesh.extras, dict) else []
-    skin = g.skins[mn.skin]
-    ibm = gl.accessor(skin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
-    joint_names = [g.nodes[j].name for j in skin.joints]
+    gskin = g.skins[mn.skin]
+    ibm = gl.accessor(gskin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
+    joint_names = [g.nodes[j].name for j in gskin.joints]
     base = {}
     for i, n in enumerate(g.nodes):
         if n.matrix is not None:
@@ -307,7 +323,7 @@ def read_gltf(path: str | os.PathLike, bind_reference: np.ndarray, frames: list[
                 m = mats[i] @ m
             return m
 
-        jm = np.stack([world(j) for j in skin.joints]) @ ibm
+        jm = np.stack([world(j) for j in gskin.joints]) @ ibm
         x = pos.copy()
         for wt, tg in zip(w, targets):
             if wt:
@@ -317,7 +333,20 @@ def read_gltf(path: str | os.PathLike, bind_reference: np.ndarray, frames: list[
         points.append(out @ _axes_to_blender("Y").T)
         morph_w.append(w)
     bind_blender = pos @ _axes_to_blender("Y").T
-    vmap = match_vertices(bind_blender, bind_reference)
+    features = []
+    if skin is not None:
+        skin_names, ref_w = skin
+        col = {n: i for i, n in enumerate(skin_names)}
+        point_w = np.zeros((pos.shape[0], len(skin_names)))
+        rows = np.repeat(np.arange(pos.shape[0]), joints.shape[1])
+        cols = np.array([col[joint_names[j]] for j in joints.reshape(-1)])
+        np.add.at(point_w, (rows, cols), weights.reshape(-1))
+        features.append((point_w, ref_w, 1e-4))
+    normal = getattr(attrs, "NORMAL", None)
+    if faces is not None and normal is not None:
+        normals = gl.accessor(normal) @ _axes_to_blender("Y").T
+        features.append((normals, vertex_normals(bind_reference, faces), 0.2))  # clearly other surfaces
+    vmap, ambiguous = match_vertices(bind_blender, bind_reference, features=features)
     info = {
         "influence_sets": len(joint_sets),
         "max_influences": int(np.count_nonzero(weights > 0, axis=1).max()),
@@ -327,6 +356,7 @@ def read_gltf(path: str | os.PathLike, bind_reference: np.ndarray, frames: list[
         "max_node_scale_deviation": max(scales) if scales else 0.0,
         "times": times.tolist(),
         "num_vertices": int(pos.shape[0]),
+        "ambiguous_vertices": len(ambiguous),
     }
     return ReadBack(
         reader="pygltflib + numpy LBS",
@@ -337,11 +367,23 @@ def read_gltf(path: str | os.PathLike, bind_reference: np.ndarray, frames: list[
         morph_names=names,
         morph_weights=morph_w,
         info=info,
+        alternatives=ambiguous,
     )
 
 
-def match_vertices(points: np.ndarray, reference: np.ndarray, tolerance: float = 1e-5) -> np.ndarray:
-    """Index of the reference vertex at each point (exact positions up to ``tolerance``, via a grid)."""
+def match_vertices(
+    points: np.ndarray,
+    reference: np.ndarray,
+    tolerance: float = 1e-5,
+    features: list[tuple[np.ndarray, np.ndarray, float]] = (),
+) -> tuple[np.ndarray, dict[int, list[int]]]:
+    """Index of the reference vertex at each point (exact positions up to ``tolerance``, via a grid).
+
+    Reference vertices that coincide (same bind position) are told apart by ``features``: triples of
+    per-point rows, per-reference rows and the margin by which the best candidate must beat the
+    others (skin weights, normals), tried in order. Returns (map, ambiguous) where ``ambiguous``
+    lists, for points that no feature separates (duplicate vertices of the model), every candidate;
+    :func:`max_error` then accepts the closest of them."""
     ref = np.asarray(reference, dtype=np.float64)
     pts = np.asarray(points, dtype=np.float64)
     cell = 10 * tolerance
@@ -352,17 +394,39 @@ def match_vertices(points: np.ndarray, reference: np.ndarray, tolerance: float =
     out = np.full(pts.shape[0], -1, dtype=np.int64)
     pk = np.floor(pts / cell).astype(np.int64)
     offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
+    ambiguous: dict[int, list[int]] = {}
     for i, (p, k) in enumerate(zip(pts, map(tuple, pk))):
-        best, best_d = -1, tolerance
-        for o in offsets:
-            for j in grid.get((k[0] + o[0], k[1] + o[1], k[2] + o[2]), ()):
-                d = float(np.abs(ref[j] - p).max())
-                if d <= best_d:
-                    best, best_d = j, d
-        out[i] = best
+        cands = [
+            j
+            for o in offsets
+            for j in grid.get((k[0] + o[0], k[1] + o[1], k[2] + o[2]), ())
+            if float(np.abs(ref[j] - p).max()) <= tolerance
+        ]
+        for point_f, ref_f, margin in features:
+            if len(cands) < 2:
+                break
+            diff = np.array([float(np.abs(ref_f[j] - point_f[i]).sum()) for j in cands])
+            keep = [c for c, d in zip(cands, diff) if d < diff.min() + margin]
+            cands = keep
+        if not cands:
+            continue
+        out[i] = cands[0]
+        if len(cands) > 1:
+            ambiguous[i] = cands
     if np.any(out < 0):
         raise ValueError(f"{int(np.sum(out < 0))} file vertices match no model vertex")
-    return out
+    return out, ambiguous
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals of a triangle mesh (for telling coincident vertices apart)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(n, f[:, c], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
 def find_gltf_validator() -> Path | None:

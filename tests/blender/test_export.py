@@ -38,6 +38,11 @@ def _bind(model, p):
     return model.forward(rest, correctives=False).vertices
 
 
+def _disambiguate(model):
+    """What tells coincident model vertices apart in a glTF file (the test model has some)."""
+    return {"skin": (model.joint_names, model.dense_skin_weights), "faces": model.faces}
+
+
 def _read(fmt, path, frames, bind, animated, fps=24):
     if fmt == "USD":
         return verify.read_usd(path, frames)
@@ -423,7 +428,7 @@ def test_headless_export_from_blend_and_params(test_model_path, tmp_path):
         tmp_path,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    rb = verify.read_gltf(out / "Anim.glb", _bind(model, p), [1, 2, 3])
+    rb = verify.read_gltf(out / "Anim.glb", _bind(model, p), [1, 2, 3], **_disambiguate(model))
     refs = [model.forward(Params.from_dict(fr["params"])).vertices for fr in frames]
     assert len(rb.points) == 3 and verify.max_error(rb, refs) <= TOL
     np.testing.assert_allclose(rb.info["times"], [0.0, 1 / 30, 2 / 30], atol=1e-4)
@@ -447,3 +452,39 @@ def test_export_keeps_working_when_rig_rest_differs(small_rig, tmp_path):
         res.plan.skeleton.matrices[:, :3, 3], model.rest_joint_matrices_for(p)[:, :3, 3], atol=1e-9
     )
     assert character.rig_of(small_rig) is small_rig and os.path.isfile(res.path)
+
+
+def test_options_points_cache_shape_targets_and_folded_expressions(small_rig, tmp_path):
+    rig = small_rig
+    model = api.model_of(rig)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 3
+    base = api.get_params(rig)
+    for f in (1, 2, 3):
+        q = base.copy()
+        q.pose = base.pose * f / 3
+        q.expression[0] = 0.3 * f
+        api.set_params(rig, q)
+        api.keyframe_params(rig, f)
+    params = []
+    for f in (1, 2, 3):
+        scene.frame_set(f)
+        params.append(api.get_params(rig))
+    refs = [model.forward(q).vertices for q in params]
+    res = api.export_character(rig, tmp_path / "cache.usdc", "USD", animation=True, usd_points=True)
+    rb = verify.read_usd(res.path, res.frames)
+    assert rb.info["skeletons"] == 0 and not rb.morph_names  # a geometry cache: points per frame
+    assert verify.max_error(rb, refs) <= TOL
+    res = api.export_character(rig, tmp_path / "shapes.glb", "GLTF", animation=True, shape_targets=True)
+    rb = verify.read_gltf(res.path, _bind(model, params[0]), res.frames, **_disambiguate(model))
+    assert res.targets["shape"] == model.num_shape and verify.max_error(rb, refs) <= TOL
+    assert all(n in rb.morph_names for n in rp_shape_names(model)), rb.morph_names
+    res = api.export_character(rig, tmp_path / "noexpr.fbx", "FBX", animation=True, expressions=False)
+    rb = verify.read_fbx(res.path, res.frames, scene.render.fps, True)
+    assert not set(model.expression_names) & set(rb.morph_names) and verify.max_error(rb, refs) <= TOL
+
+
+def rp_shape_names(model):
+    from atlas_addon.core import rigplan as rp
+
+    return rp.param_layout(model).shape_names
