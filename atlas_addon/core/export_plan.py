@@ -772,10 +772,9 @@ def check_identity_constant(model, samples: Sequence[FrameSample], atol: float =
 
 
 def validate_samples(model, samples: Sequence[FrameSample]) -> None:
+    """Every sampled frame's parameters fit the model and are finite (``ParamsError`` naming the frame)."""
     for s in samples:
-        p = s.params.resolved(model)
-        for f in ("shape", "expression", "skeleton", "skeletal_attributes", "pose", "global_rotation"):
-            if not np.all(np.isfinite(getattr(p, f))):
-                raise ParamsError(f"frame {s.frame}: {f} is not finite")
-        if not np.all(np.isfinite(p.global_translation)):
-            raise ParamsError(f"frame {s.frame}: global_translation is not finite")
+        try:
+            s.params.resolved(model)
+        except ParamsError as exc:
+            raise ParamsError(f"frame {s.frame}: {exc}", field=exc.field) from None

@@ -227,7 +227,7 @@ def test_plan_input_errors(plans):
         ep.plan_export(m, ident, samples, ep.export_settings("FBX"))
     bad = samples[0].params.copy()
     bad.pose[3, 0] = np.nan
-    with pytest.raises(ep.ParamsError, match="not finite"):
+    with pytest.raises(ep.ParamsError, match=r"frame 1: .*finite"):
         ep.validate_samples(m, [ep.FrameSample(1, bad)])
     assert ep.check_identity_constant(m, samples)
     moved = samples[1].params.copy()
