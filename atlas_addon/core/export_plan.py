@@ -46,7 +46,7 @@ from .bakeplan import BakeSchedule, KeyAssigner
 from .errors import AtlasError, ParamsError
 from .params import Params
 from .rigplan import BASIS_KEY, param_layout, plan_bones
-from .rotation import matrix_to_euler_xyz, matrix_to_quat_xyzw, quat_xyzw_to_matrix
+from .rotation import matrix_to_quat_xyzw, quat_xyzw_to_matrix
 from .skinning import SkinSlots
 
 __all__ = [
@@ -63,12 +63,15 @@ __all__ = [
     "MorphTarget",
     "Preset",
     "RestSkeleton",
+    "check_identity_constant",
     "default_preset",
     "export_file_name",
     "export_settings",
     "plan_export",
     "plan_lbs",
+    "posed_from_basis",
     "rest_skeleton",
+    "validate_samples",
 ]
 
 FORMATS = ("FBX", "GLTF", "USD")
@@ -716,7 +719,7 @@ def plan_export(
         assigner = KeyAssigner()
         for f, c in zip(frames, corr_offsets):
             _key, new = assigner.add(f, c)
-            if new:
+            if new and c is not None:  # (a new key always has offsets)
                 idx, d = _sparse(c, 0.0)
                 nm = f"{CORRECTIVE_TARGET_PREFIX}{f:05d}" if f >= 0 else f"{CORRECTIVE_TARGET_PREFIX}m{-f:05d}"
                 corr_targets.append(MorphTarget(nm, "corrective", -1, idx, d))
@@ -749,11 +752,6 @@ def plan_export(
         "target_entries": int(sum(t.indices.size for t in targets)),
     }
     return plan
-
-
-def pose_to_euler(rotations: np.ndarray) -> np.ndarray:
-    """(J, 3, 3) local pose rotations -> (J, 3) Euler XYZ (the parameter convention)."""
-    return matrix_to_euler_xyz(rotations)
 
 
 def check_identity_constant(model, samples: Sequence[FrameSample], atol: float = 1e-6) -> bool:

@@ -21,6 +21,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -151,6 +152,7 @@ def _axes_to_blender(up: str) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------ glTF
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_NORMALIZED_MAX = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0, 5125: 4294967295.0}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
 
@@ -194,7 +196,7 @@ class _Gltf:
             vals = self._view(s.values.bufferView, s.values.byteOffset or 0, dtype, n, s.count).astype(np.float64)
             out[idx[:, 0].astype(np.int64)] = vals
         if a.normalized and np.issubdtype(dtype, np.integer):
-            out = out / float(np.iinfo(dtype).max)
+            out = out / float(_NORMALIZED_MAX[a.componentType])
         return out
 
 
@@ -272,7 +274,7 @@ def read_gltf(
     gskin = g.skins[mn.skin]
     ibm = gl.accessor(gskin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
     joint_names = [g.nodes[j].name for j in gskin.joints]
-    base = {}
+    base: dict[int, tuple[str, Any]] = {}
     for i, n in enumerate(g.nodes):
         if n.matrix is not None:
             base[i] = ("M", np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T)
@@ -375,7 +377,7 @@ def match_vertices(
     points: np.ndarray,
     reference: np.ndarray,
     tolerance: float = 1e-5,
-    features: list[tuple[np.ndarray, np.ndarray, float]] = (),
+    features: Sequence[tuple[np.ndarray, np.ndarray, float]] = (),
 ) -> tuple[np.ndarray, dict[int, list[int]]]:
     """Index of the reference vertex at each point (exact positions up to ``tolerance``, via a grid).
 
@@ -520,10 +522,10 @@ def _fbx_frame(scene) -> tuple[np.ndarray, np.ndarray, list[str], float]:
         idx = _ints(cl.vertices)
         if idx.size == 0:
             continue
-        w = np.array(list(cl.weights), dtype=np.float64)
+        cw = np.array(list(cl.weights), dtype=np.float64)
         m = _mat(cl.bone_node.node_to_world) @ _mat(cl.geometry_to_bone)
-        out[idx] += w[:, None] * (p0[idx] @ m[:3, :3].T + m[:3, 3])
-        total[idx] += w
+        out[idx] += cw[:, None] * (p0[idx] @ m[:3, :3].T + m[:3, 3])
+        total[idx] += cw
     return out, np.array(weights), names, float(np.abs(total - 1).max())
 
 
