@@ -44,8 +44,9 @@ import numpy as np
 
 from .bakeplan import BakeSchedule, KeyAssigner
 from .errors import AtlasError, ParamsError
+from .naming import BASIS_KEY, unique_names
 from .params import Params
-from .rigplan import BASIS_KEY, param_layout, plan_bones
+from .rigplan import param_layout, plan_bones
 from .rotation import matrix_to_quat_xyzw, quat_xyzw_to_matrix
 from .skinning import SkinSlots
 
@@ -528,19 +529,6 @@ def rest_skeleton(model, identity: Params) -> RestSkeleton:
     )
 
 
-def _unique_names(names: Sequence[str], taken: set[str], prefix: str) -> list[str]:
-    out = []
-    for n in names:
-        cand = n if n not in taken else f"{prefix}{n}"
-        k = 1
-        while cand in taken:
-            cand = f"{prefix}{n}.{k:03d}"
-            k += 1
-        taken.add(cand)
-        out.append(cand)
-    return out
-
-
 def _sparse(dense: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
     keep = np.nonzero(np.abs(dense).max(axis=1) > threshold)[0]
     return keep.astype(np.int32), np.ascontiguousarray(dense[keep], dtype=np.float32)
@@ -631,7 +619,7 @@ def plan_export(
     layout = param_layout(model)
     taken = {BASIS_KEY, CORRECTIVE_TARGET}
     targets: list[MorphTarget] = []
-    expr_names = _unique_names(layout.expression_names, taken, "expr_")
+    expr_names = unique_names(layout.expression_names, taken, "expr_")
     expr_targets: list[int] = []  # target index of each expression (or -1)
     if settings.expressions:
         for m, nm in enumerate(expr_names):
@@ -648,7 +636,7 @@ def plan_export(
         expr_targets = [-1] * model.num_expression
     expr_dense = None
     if settings.shape_targets:
-        for n, nm in enumerate(_unique_names(layout.shape_names, taken, "shape_")):
+        for n, nm in enumerate(unique_names(layout.shape_names, taken, "shape_")):
             idx, d = _sparse(sigma * model.shape_basis[n].astype(np.float64), settings.threshold)
             targets.append(MorphTarget(nm, "shape", n, idx, d))
     num_fixed = len(targets)

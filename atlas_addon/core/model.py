@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from . import caches
 from . import model_format as fmt
 from .correctives import CorrectiveNetwork
 from .errors import AtlasModelError, DefaultModelMissingError, FileReadError, ModelFormatError, ParamsError
@@ -120,7 +121,7 @@ class Model:
         ta = np.asarray(a["attribute_translation_attributes"], dtype=np.int64)
         tv = np.asarray(a["attribute_translation_vectors"], dtype=np.float64)
         translation = np.zeros((J, 3, A))
-        np.add.at(translation, (tj, slice(None), ta), tv)
+        np.add.at(translation, (tj, slice(None), ta), tv)  # type: ignore[arg-type]  # stubs: no slice in an index
         self.attribute_translation = translation.reshape(J * 3, A)
         self.attribute_scale = np.zeros((J, A))
         np.add.at(
@@ -209,8 +210,6 @@ class Model:
             np.add.at(dense, (rows, self.skin_indices.reshape(-1)), self.skin_weights.reshape(-1))
             self._dense_cache = dense
         return dense
-
-    _dense_skin = dense_skin_weights  # backwards-compatible private alias
 
     @property
     def keypoint_regressor(self) -> np.ndarray | None:
@@ -523,7 +522,7 @@ class Model:
 
 
 # ---------------------------------------------------------------------- loading with a cache
-_CACHE: dict[tuple[str, int, int], Model] = {}
+_CACHE = caches.cache("models", caches.Lifetime.MODEL, "loaded models by (resolved path, mtime_ns, size)")
 _CACHE_LOCK = threading.Lock()
 
 

@@ -28,19 +28,19 @@ from typing import Any
 
 import numpy as np
 
+from . import ranges
 from .errors import ParamsError
 
 __all__ = ["RANGES", "Params"]
 
 # field -> (lo, hi) inside which every combination evaluates to a finite body; None = any finite value.
-# Equal to the Blender property limits (core/rigplan.py SHAPE_RANGE, EXPRESSION_RANGE, LATENT_RANGE,
-# ATTRIBUTE_RANGE; a test keeps them equal). Angles are radians; the translation is metres (vertices are
-# float32: beyond ~1 km from the origin they lose millimetres).
+# The Blender property limits (core/ranges.py, one source). Angles are radians; the translation is
+# metres (vertices are float32: beyond ~1 km from the origin they lose millimetres).
 RANGES: dict[str, tuple[float, float] | None] = {
-    "shape": (-10.0, 10.0),
-    "expression": (-1.0, 2.0),
-    "skeleton": (-20.0, 20.0),
-    "skeletal_attributes": (-5.0, 5.0),
+    "shape": ranges.SHAPE_RANGE,
+    "expression": ranges.EXPRESSION_RANGE,
+    "skeleton": ranges.LATENT_RANGE,
+    "skeletal_attributes": ranges.ATTRIBUTE_RANGE,
     "pose": None,
     "global_rotation": None,
     "global_translation": (-1.0e6, 1.0e6),

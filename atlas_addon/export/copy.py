@@ -19,6 +19,9 @@ from mathutils import Matrix
 from ..bridge import anim_io, armature_io, mesh_io
 from ..core import export_plan as ep
 from ..core import rigplan as rp
+from ..core.kinds import KeyKind
+from ..core.naming import BASIS_KEY
+from ..core.ranges import EXPRESSION_RANGE, SHAPE_RANGE
 from ..log import get_logger
 
 log = get_logger(__name__)
@@ -42,16 +45,16 @@ class ExportCopy:
 
 
 def _shape_key_specs(plan: ep.ExportPlan) -> list[rp.ShapeKeySpec]:
-    specs = [rp.ShapeKeySpec(rp.BASIS_KEY, "basis", -1, 0.0, 1.0)]
+    specs = [rp.ShapeKeySpec(BASIS_KEY, KeyKind.BASIS, -1, 0.0, 1.0)]
     w = plan.weights
     for k, t in enumerate(plan.targets):
         lo = float(min(0.0, w[:, k].min(initial=0.0)))
         hi = float(max(1.0, w[:, k].max(initial=0.0)))
         if t.kind == "shape":
-            lo, hi = rp.SHAPE_RANGE
+            lo, hi = SHAPE_RANGE
         elif t.kind == "expression":
-            lo, hi = min(lo, rp.EXPRESSION_RANGE[0]), max(hi, rp.EXPRESSION_RANGE[1])
-        specs.append(rp.ShapeKeySpec(t.name, t.kind, k, lo, hi, value=float(w[0, k])))
+            lo, hi = min(lo, EXPRESSION_RANGE[0]), max(hi, EXPRESSION_RANGE[1])
+        specs.append(rp.ShapeKeySpec(t.name, KeyKind(t.kind), k, lo, hi, value=float(w[0, k])))
     return specs
 
 

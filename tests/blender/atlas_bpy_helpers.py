@@ -136,7 +136,7 @@ def character_snapshot(rig) -> dict:
 def assert_same_snapshot(before: dict, after: dict, sink_tol: float = 1e-6) -> None:
     """Equal snapshots; the corrective offsets (live key / sink) within ``sink_tol`` (the live
     evaluator re-derives them after the scene frame is restored)."""
-    from atlas_addon.core import rigplan as rp
+    from atlas_addon.core import naming
 
     b, a = dict(before), dict(after)
     bk, ak = b.pop("key_coords", {}), a.pop("key_coords", {})
@@ -145,7 +145,7 @@ def assert_same_snapshot(before: dict, after: dict, sink_tol: float = 1e-6) -> N
         assert b[k] == a[k], f"snapshot differs in {k!r}"
     assert set(bk) == set(ak)
     for name in bk:
-        tol = sink_tol if name == rp.CORRECTIVE_KEY else 0.0
+        tol = sink_tol if name == naming.CORRECTIVE_KEY else 0.0
         np.testing.assert_allclose(ak[name], bk[name], atol=tol, rtol=0, err_msg=name)
     if bs is not None:
         np.testing.assert_allclose(as_, bs, atol=sink_tol, rtol=0)

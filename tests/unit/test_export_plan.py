@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from atlas_addon.core import Params
+from atlas_addon.core import Params, posing
 from atlas_addon.core import export_plan as ep
 from atlas_addon.core import rigplan as rp
 from atlas_addon.core.bakeplan import KeyAssigner
@@ -30,7 +30,7 @@ def _identity(model, seed=1):
 
 def _samples(model, ident, n=6, seed=0):
     rng = np.random.default_rng(seed)
-    demo = rp.pose_preset(model, ident, "DEMO")
+    demo = posing.pose_preset(model, ident, "DEMO")
     out = []
     for f in range(1, n + 1):
         p = ident.copy()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from atlas_addon.core import Params, ParamsError
-from atlas_addon.core import rigplan as rp
+from atlas_addon.core import ranges as rp
 from atlas_addon.core.params import RANGES
 
 FIELDS = ("shape", "expression", "skeleton", "skeletal_attributes", "pose", "global_rotation", "global_translation")
