@@ -178,6 +178,24 @@ def _orthonormal(m: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
+def _scene_of(context, rig):
+    """The scene and a view layer showing the character: the context's when the character is in
+    it, else the first scene that holds it (its frames are what an animation export samples)."""
+    scene, view_layer = context.scene, context.view_layer
+    if scene is not None and view_layer is not None and rig.name in view_layer.objects:
+        return scene, view_layer
+    for s in rig.users_scene:
+        for vl in s.view_layers:
+            if rig.name in vl.objects:
+                return s, vl
+    raise ep.ExportError(f"'{rig.name}' is in no scene's view layer: nothing to export")
+
+
+def _depsgraph(view_layer):
+    view_layer.update()  # evaluated (handlers run, the live correctives are up to date)
+    return view_layer.depsgraph
+
+
 def _frames(scene, settings: ep.ExportSettings) -> list[int]:
     if not settings.animation:
         return [int(scene.frame_current)]
@@ -257,14 +275,14 @@ def iter_export(
     model = _model_for(rig)
     target = resolve_path(path, settings, rig.name)
     check_writable(target)
-    scene = context.scene
+    scene, view_layer = _scene_of(context, rig)
     frames = _frames(scene, settings)
     warnings: list[str] = []
     corr = _resolve_correctives(rig, model, settings.correctives, warnings)
     yield 0.02, f"exporting '{rig.name}' to {target.name}", None
 
     sampler = _Sampler(rig, model)
-    identity = sampler.sample(context.evaluated_depsgraph_get())
+    identity = sampler.sample(_depsgraph(view_layer))
     samples: list[ep.FrameSample] = []
     if not settings.animation:
         samples.append(ep.FrameSample(frames[0], identity))
@@ -273,7 +291,7 @@ def iter_export(
         try:
             for i, f in enumerate(frames):
                 scene.frame_set(f)
-                samples.append(ep.FrameSample(f, sampler.sample(context.evaluated_depsgraph_get())))
+                samples.append(ep.FrameSample(f, sampler.sample(_depsgraph(view_layer))))
                 yield 0.02 + 0.4 * (i + 1) / len(frames), f"sampled frame {f}", None
         finally:
             scene.frame_set(keep[0], subframe=keep[1])
