@@ -13,6 +13,7 @@ from mathutils import Matrix
 __all__ = [
     "bone_order",
     "create_bones",
+    "read_armature_pose",
     "read_pose_matrices",
     "read_pose_rotations",
     "read_rest_matrices",
@@ -97,6 +98,25 @@ def read_values(collection, prop: str = "value") -> np.ndarray:
     if len(collection):
         collection.foreach_get(prop, out)
     return out.astype(np.float64)
+
+
+def read_armature_pose(armature_eval: bpy.types.Object) -> np.ndarray:
+    """(n, 4, 4) armature-space pose matrices of an evaluated armature, in ``pose.bones`` order."""
+    n = len(armature_eval.pose.bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    armature_eval.pose.bones.foreach_get("matrix", buf)
+    return buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+
+
+def read_rest_matrices(armature: bpy.types.Object) -> np.ndarray:
+    """(n, 4, 4) armature-space rest matrices (``Bone.matrix_local``), in ``pose.bones`` order."""
+    bones = armature.data.bones
+    n = len(bones)
+    buf = np.empty(n * 16, dtype=np.float32)
+    bones.foreach_get("matrix_local", buf)
+    mats = buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    order = {b.name: i for i, b in enumerate(bones)}
+    return mats[[order[pb.name] for pb in armature.pose.bones]]
 
 
 def _mode_set(context, obj, view_layer, mode: str) -> None:
@@ -196,16 +216,3 @@ def write_pose_channels(
     pbs.foreach_set("rotation_quaternion", np.ascontiguousarray(quats_wxyz[order], dtype=np.float32).reshape(-1))
     pbs.foreach_set("location", np.ascontiguousarray(locs[order], dtype=np.float32).reshape(-1))
     pbs.foreach_set("scale", np.ones(len(pbs) * 3, dtype=np.float32))
-
-
-def read_rest_matrices(armature: bpy.types.Object, order: np.ndarray) -> np.ndarray:
-    """(J, 4, 4) armature-space rest matrices (``Bone.matrix_local``) in joint order."""
-    bones = armature.data.bones
-    n = len(bones)
-    buf = np.empty(n * 16, dtype=np.float32)
-    bones.foreach_get("matrix_local", buf)
-    mats = buf.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
-    # data.bones and pose.bones share their order; ``order`` maps pose bones to joints
-    out = np.empty_like(mats)
-    out[order] = mats
-    return out

@@ -151,38 +151,36 @@ def _animate(plan: ep.ExportPlan, rig, body, order: np.ndarray, q_wxyz: np.ndarr
     """Keyframe the sampled frames: every bone's quaternion, the roots' locations, morph weights."""
     frames = np.asarray(plan.frames, dtype=np.float64)
     created = []
-    act = bpy.data.actions.new(f"{rig.name}_action")
+    act, slot, fcs = anim_io.new_action(rig, f"{rig.name}_action")
     created.append(act)
-    rig.animation_data_create().action = act
+    anim_io.assign_action(rig, act, slot)
     sk = plan.skeleton
-    names = sk.names
-    for j, name in enumerate(names):
+    for j, name in enumerate(sk.names):
         path = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
         for c in range(4):
-            anim_io.write_fcurve(act, rig, f"{path}.rotation_quaternion", c, frames, q_wxyz[:, j, c])
+            anim_io.write_fcurve(fcs, f"{path}.rotation_quaternion", c, frames, q_wxyz[:, j, c], group=name)
         if sk.parents[j] < 0:
             for c in range(3):
-                anim_io.write_fcurve(act, rig, f"{path}.location", c, frames, plan.locations[:, j, c])
+                anim_io.write_fcurve(fcs, f"{path}.location", c, frames, plan.locations[:, j, c], group=name)
     key = body.data.shape_keys
     if key is None or not plan.targets:
         return created
-    kact = bpy.data.actions.new(f"{body.name}_morphs")
+    kact, kslot, kfcs = anim_io.new_action(key, f"{body.name}_morphs")
     created.append(kact)
-    key.animation_data_create().action = kact
+    anim_io.assign_action(key, kact, kslot)
     sched = plan.schedule
     corr = [k for k, t in enumerate(plan.targets) if t.kind == "corrective"]
     for k, t in enumerate(plan.targets):
         path = f'key_blocks["{bpy.utils.escape_identifier(t.name)}"].value'
         if k in corr and sched is not None:  # the bake's layout: 1 on own frames, 0 next to them
-            c = corr.index(k)
-            marks = sched.keyframes(c)
-            anim_io.write_fcurve(kact, key, path, 0, [f for f, _ in marks], [v for _, v in marks])
+            marks = sched.keyframes(corr.index(k))
+            anim_io.write_fcurve(kfcs, path, 0, np.array([f for f, _ in marks]), np.array([v for _, v in marks]))
         else:
             w = plan.weights[:, k]
             if np.all(w == w[0]):
                 key.key_blocks[t.name].value = float(w[0])  # constant: set, not keyed
                 continue
-            anim_io.write_fcurve(kact, key, path, 0, frames, w)
+            anim_io.write_fcurve(kfcs, path, 0, frames, w)
     return created
 
 

@@ -12,7 +12,6 @@ objects and their data are renamed for the duration of the write and renamed bac
 from __future__ import annotations
 
 import os
-import shutil
 import tempfile
 import time
 from collections.abc import Iterator
@@ -131,7 +130,9 @@ class _Sampler:
         self.rig = rig
         self.model = model
         self.order = character.bone_order(rig, model)
-        self.rest = armature_io.read_rest_matrices(rig, self.order)  # however the rig stores its rest
+        rest = armature_io.read_rest_matrices(rig)  # however the rig stores its rest (pose-bone order)
+        self.rest = np.empty_like(rest)
+        self.rest[self.order] = rest
         self.root = int(np.nonzero(model.joint_parents < 0)[0][0])
         self.warnings: set[str] = set()
 
@@ -223,6 +224,40 @@ def _resolve_correctives(rig, model, mode: str, warnings: list[str]) -> bool:
     return live
 
 
+# ---------------------------------------------------------------------------------------- files
+def _outputs(target: Path, settings: ep.ExportSettings) -> list[Path]:
+    """Every file the exporter writes for ``target`` (a separate glTF also writes its .bin)."""
+    out = [target]
+    if settings.format == "GLTF" and target.suffix.lower() == ".gltf":
+        out.append(target.with_suffix(".bin"))
+    return out
+
+
+def _move_aside(paths: list[Path]) -> dict[Path, Path]:
+    backups = {}
+    for p in paths:
+        if p.exists():
+            b = p.with_name(f".{p.name}.atlas_previous")
+            os.replace(p, b)
+            backups[p] = b
+    return backups
+
+
+def _finish_outputs(paths: list[Path], backups: dict[Path, Path], ok: bool) -> None:
+    """Success: drop the previous files. Failure: remove what was written, put the previous back."""
+    for p in paths:
+        b = backups.get(p)
+        if ok:
+            if b is not None:
+                b.unlink(missing_ok=True)
+            continue
+        p.unlink(missing_ok=True)
+        for extra in p.parent.glob(f".compact_{p.name}"):  # a USD post-process cut short
+            extra.unlink(missing_ok=True)
+        if b is not None:
+            os.replace(b, p)
+
+
 # ---------------------------------------------------------------------------------------- names
 @contextmanager
 def _names_for_copy(ids_and_names, release):
@@ -308,9 +343,13 @@ def iter_export(
     mark("plan")
     yield 0.55, f"planned {len(plan.targets)} morph targets", None
 
-    tmpdir = Path(tempfile.mkdtemp(prefix=".atlas_export_", dir=target.parent))
+    # Written in place (exporters store the file's own path, e.g. FBX's DocumentUrl); files that
+    # were there before are moved aside and put back if anything fails, so a failed export leaves
+    # the folder as it was.
+    outputs = _outputs(target, settings)
+    backups = _move_aside(outputs)
     copy = None
-    written: list[str] = []
+    ok = False
     try:
         rig_name, body_name, arm_name, mesh_name = rig.name, body.name, rig.data.name, body.data.name
         names = [
@@ -331,26 +370,22 @@ def iter_export(
             )
             mark("copy")
             yield 0.7, f"writing {settings.format}", None
-            tmp_file = tmpdir / target.name
-            writers.write(context, copy, tmp_file, settings)
+            writers.write(context, copy, target, settings)
             mark("write")
             export_copy.remove(copy)  # before the user's names are restored
             copy = None
             mark("cleanup")
         if settings.format == "USD":
-            warnings += writers.postprocess_usd(tmp_file, plan)
+            warnings += writers.postprocess_usd(target, plan)
             mark("postprocess")
-        produced = sorted(p for p in tmpdir.iterdir() if p.is_file())
-        if not produced:
+        if not target.is_file():
             raise ep.ExportError(f"Blender's {settings.format} exporter wrote no file")
-        for p in produced:
-            dest = target.parent / p.name
-            os.replace(p, dest)
-            written.append(str(dest))
+        ok = True
     finally:
         if copy is not None:
             export_copy.remove(copy)
-        shutil.rmtree(tmpdir, ignore_errors=True)
+        _finish_outputs(outputs, backups, ok)
+    written = [str(p) for p in outputs if p.is_file()]
     size = sum(Path(f).stat().st_size for f in written)
     for w in warnings:
         log.warning(w)

@@ -1,8 +1,12 @@
 """Operators (``atlas.*``)."""
 
-from . import character_ops, corrective_ops, export_ops
+from . import anim_ops, character_ops, corrective_ops, export_ops
 
-OPERATOR_CLASSES = (*character_ops.OPERATOR_CLASSES, *corrective_ops.OPERATOR_CLASSES, *export_ops.OPERATOR_CLASSES)
-MENUS = export_ops.MENUS
+OPERATOR_CLASSES = (
+    *character_ops.OPERATOR_CLASSES,
+    *corrective_ops.OPERATOR_CLASSES,
+    *anim_ops.OPERATOR_CLASSES,
+    *export_ops.OPERATOR_CLASSES,
+)
 
-__all__ = ["MENUS", "OPERATOR_CLASSES"]
+__all__ = ["OPERATOR_CLASSES"]

@@ -217,9 +217,4 @@ class ATLAS_OT_export_character(AtlasOperatorMixin, bpy.types.Operator, ExportHe
             return {"CANCELLED"}
 
 
-def menu_export(self, context):
-    self.layout.operator(ATLAS_OT_export_character.bl_idname, text="ATLAS Character (.fbx/.glb/.usd)")
-
-
 OPERATOR_CLASSES = (ATLAS_OT_export_character,)
-MENUS = ((bpy.types.TOPBAR_MT_file_export, menu_export),)

@@ -260,7 +260,8 @@ def small_rig(test_model_path):
 
 
 def _no_temp_left(folder: Path) -> None:
-    assert not [p for p in folder.iterdir() if p.name.startswith(".atlas_")], list(folder.iterdir())
+    left = [p for p in folder.iterdir() if p.name.startswith(".") and ("atlas_" in p.name or "compact_" in p.name)]
+    assert not left, left
     assert "ATLAS_export" not in bpy.data.scenes
 
 
@@ -309,16 +310,26 @@ def test_live_correctives_off_exports_what_the_viewport_shows(small_rig, tmp_pat
 
 
 def test_failed_write_leaves_everything_as_before(small_rig, tmp_path, monkeypatch):
+    """A failing exporter (after writing half a file) leaves the character and the folder as they were:
+    a file that was there before is back, byte for byte."""
     before = character_snapshot(small_rig)
+    previous = tmp_path / "x.fbx"
+    previous.write_bytes(b"the user's previous export")
 
-    def boom(*args, **kwargs):
+    def boom(context, copy, path, settings):
+        path.write_bytes(b"half a file")
         raise ep.ExportError("simulated exporter failure")
 
     monkeypatch.setattr(writers, "write", boom)
     with pytest.raises(ep.ExportError, match="simulated"):
-        api.export_character(small_rig, tmp_path / "x.fbx", "FBX", animation=True, frame_start=1, frame_end=3)
+        api.export_character(small_rig, previous, "FBX", animation=True, frame_start=1, frame_end=3)
     assert_same_snapshot(before, character_snapshot(small_rig))
-    assert not list(tmp_path.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.fbx"]
+    assert previous.read_bytes() == b"the user's previous export"
+    monkeypatch.undo()
+    res = api.export_character(small_rig, previous, "FBX")  # and a working export replaces it
+    assert previous.read_bytes()[:18] == b"Kaydara FBX Binary" and res.files == [str(previous)]
+    _no_temp_left(tmp_path)
 
 
 def test_cancel_midway_cleans_up(small_rig, tmp_path):
@@ -359,10 +370,13 @@ def test_constraints_and_non_root_bone_moves(small_rig, tmp_path):
 
 # ------------------------------------------------------------------------------------- UI
 def test_operator_menu_and_panel(small_rig, tmp_path):
-    from atlas_addon.operators import export_ops
+    from atlas_addon.ui import menus
     from atlas_addon.ui.panels import ATLAS_PT_export
 
-    assert export_ops.menu_export in bpy.types.TOPBAR_MT_file_export._dyn_ui_initialize()
+    assert menus.menu_export in bpy.types.TOPBAR_MT_file_export._dyn_ui_initialize()
+    menu = Recorder()
+    menus.menu_export(SimpleNamespace(layout=menu), bpy.context)
+    assert "atlas.export_character" in [o.idname for o in menu.operators()]
     path = tmp_path / "op.glb"
     assert bpy.ops.atlas.export_character(filepath=str(path), format="GLTF", preset="WEB") == {"FINISHED"}
     assert path.is_file() and bpy.context.scene.atlas.export.last_path == str(path)
