@@ -1,12 +1,13 @@
 """Operators (``atlas.*``)."""
 
-from . import anim_ops, character_ops, corrective_ops, export_ops
+from . import anim_ops, artist_ops, character_ops, corrective_ops, export_ops
 
 OPERATOR_CLASSES = (
     *character_ops.OPERATOR_CLASSES,
     *corrective_ops.OPERATOR_CLASSES,
     *anim_ops.OPERATOR_CLASSES,
     *export_ops.OPERATOR_CLASSES,
+    *artist_ops.OPERATOR_CLASSES,
 )
 
 __all__ = ["OPERATOR_CLASSES"]
