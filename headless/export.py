@@ -13,7 +13,7 @@ animation ``{"fps": 30, "frames": [{"frame": 1, "params": {...}}, ...]}`` (each 
 new character, then exported with ``--animation``). ``--model PATH`` picks the model file for
 ``--params`` (default: the built-in body). Every option of ``api.export_character`` is available
 (``--correctives auto|on|off``, ``--no-exact``, ``--no-expressions``, ``--shape-targets``,
-``--usd-points``). Prints progress; writes a JSON summary next to the files (``--summary``);
+``--usd-points``, ``--lod NAME``). Prints progress; writes a JSON summary next to the files (``--summary``);
 exits 2 with a message on errors (a missing model file, an unwritable folder, a bad option).
 """
 
@@ -73,6 +73,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--no-expressions", action="store_true", help="no expression morph targets")
     ap.add_argument("--shape-targets", action="store_true", help="surface shape components as morph targets")
     ap.add_argument("--usd-points", action="store_true", help="USD: time-sampled points instead of UsdSkel")
+    ap.add_argument("--lod", help="level of detail to write ('full' or a model LOD; default: the character's)")
     ap.add_argument("--summary", help="JSON summary file (default: OUT/export_summary.json)")
     args = ap.parse_args(_argv(argv))
     fmts = [f.strip().lower() for f in args.format.split(",") if f.strip()]
@@ -159,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
             expressions=not args.no_expressions,
             shape_targets=args.shape_targets,
             usd_points=args.usd_points,
+            lod=args.lod,
         )
         if args.frames:
             options.update(frame_start=args.frames[0], frame_end=args.frames[1], frame_step=args.frames[2])

@@ -44,6 +44,7 @@ import numpy as np
 
 from .bakeplan import BakeSchedule, KeyAssigner
 from .errors import AtlasError, ParamsError
+from .lod import lod_mesh
 from .naming import BASIS_KEY, unique_names
 from .params import Params
 from .rigplan import param_layout, plan_bones
@@ -296,6 +297,8 @@ class ExportSettings:
     shape_targets : also the surface shape components as morph targets (weight 0)
     usd_points : USD only: time-sampled mesh points (an exact geometry cache) instead of UsdSkel
     threshold : m; smaller corrective/shape target entries are not written
+    lod : the mesh to write: None = the one the character shows, "" / "full" = the full mesh, or
+        one of the model's levels of detail
     """
 
     format: str
@@ -310,6 +313,7 @@ class ExportSettings:
     shape_targets: bool = False
     usd_points: bool = False
     threshold: float = DEFAULT_THRESHOLD
+    lod: str | None = None
 
     @property
     def preset_data(self) -> Preset:
@@ -451,6 +455,20 @@ class ExportPlan:
     max_plan_error: float = 0.0  # m: worst |LBS of the written data - Model.forward| over the frames
     max_compensation: float = 0.0  # m: largest skinning-difference term folded into the correctives
     info: dict[str, Any] = field(default_factory=dict)
+    surface: Any = None  # core.lod.LodMesh of the exported mesh (the full mesh or a level of detail)
+
+    @property
+    def lod(self) -> str:
+        return self.surface.name if self.surface is not None else ""
+
+    @property
+    def topology(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(polygon sizes, corner vertices, corner UVs or None) of the exported mesh."""
+        return self.surface.sizes, self.surface.corners, self.surface.uvs
+
+    def to_mesh(self, full: np.ndarray) -> np.ndarray:
+        """Full-resolution per-vertex data (e.g. ``Model.forward(...).vertices``) on the exported mesh."""
+        return self.surface.map(np.asarray(full, dtype=np.float64)) if self.lod else np.asarray(full)
 
     @property
     def num_vertices(self) -> int:
@@ -591,6 +609,18 @@ def posed_from_basis(skeleton: RestSkeleton, rotations: np.ndarray, locations: n
     return out
 
 
+def _skin_arrays(skin: list[tuple[np.ndarray, np.ndarray]], n: int, width: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint (vertices, weights) lists -> (n, width) index / weight arrays, heaviest first."""
+    J = len(skin)
+    dense = np.zeros((n, J), dtype=np.float64)
+    for j, (v, w) in enumerate(skin):
+        dense[np.asarray(v, dtype=np.int64), j] = w
+    order = np.argsort(-dense, axis=1, kind="stable")[:, :width]
+    weights = np.take_along_axis(dense, order, axis=1)
+    order[weights == 0] = 0
+    return order.astype(np.int64), weights.astype(np.float32)
+
+
 def plan_export(
     model,
     identity: Params,
@@ -598,12 +628,16 @@ def plan_export(
     settings: ExportSettings,
     name: str = "ATLAS",
     correctives_on: bool = True,
+    lod: str = "",
 ) -> ExportPlan:
     """Plan an export copy: rest skeleton, bind mesh, morph targets and per-frame channels.
 
     ``samples``: one frame for a static export, the sampled range for an animation (ascending).
     ``correctives_on``: whether pose correctives are part of the exported body (the caller resolves
-    ``settings.correctives``; a model without correctives is always off)."""
+    ``settings.correctives``; a model without correctives is always off). ``lod``: a level of detail
+    of the model ("" = the full mesh): its vertices are the barycentric map of the full ones, so the
+    bind mesh, every morph target and each frame's target vertices are the mapped full-resolution
+    ones (exact: the map is linear), skinned with the LOD's blended weights (``core.lod``)."""
     if not samples:
         raise ExportError("nothing to export: no frames sampled")
     frames = [int(s.frame) for s in samples]
@@ -612,10 +646,23 @@ def plan_export(
     ident = _identity_only(model, identity)
     corr = bool(correctives_on and model.has_correctives)
     skel = rest_skeleton(model, ident)
-    V = model.num_vertices
-    bind = model.forward(ident, correctives=False).vertices.astype(np.float64)
-    slots = SkinSlots(model.skin_indices, model.skin_weights)
-    sigma = slots.blend(skel.scales[:, None].astype(np.float32)).astype(np.float64)  # (V, 1) blended scale
+    surface = lod_mesh(model, lod)
+    mapped = surface.index is not None
+
+    def to_mesh(x: np.ndarray) -> np.ndarray:  # full-resolution per-vertex data -> the exported mesh
+        return surface.map(np.asarray(x, dtype=np.float64)) if mapped else np.asarray(x, dtype=np.float64)
+
+    V = surface.num_vertices
+    if mapped:
+        skin_indices, skin_weights = _skin_arrays(surface.skin, V, model.skin_indices.shape[1])
+    else:
+        skin_indices = np.asarray(model.skin_indices, dtype=np.int64)
+        skin_weights = np.asarray(model.skin_weights, dtype=np.float32)
+    full_slots = SkinSlots(model.skin_indices, model.skin_weights)
+    slots = SkinSlots(skin_indices, skin_weights)
+    # (V, 1) blended per-joint scale of the full mesh: maps rest-space deltas into the bind space
+    sigma = full_slots.blend(skel.scales[:, None].astype(np.float32)).astype(np.float64)
+    bind = to_mesh(model.forward(ident, correctives=False).vertices)
     layout = param_layout(model)
     taken = {BASIS_KEY, CORRECTIVE_TARGET}
     targets: list[MorphTarget] = []
@@ -624,9 +671,15 @@ def plan_export(
     if settings.expressions:
         for m, nm in enumerate(expr_names):
             verts, d = model.expression_delta(m)
+            expr_targets.append(len(targets))
+            if mapped:
+                dense = np.zeros((model.num_vertices, 3))
+                dense[verts] = sigma[verts] * d
+                idx, dd = _sparse(to_mesh(dense), 0.0)
+                targets.append(MorphTarget(nm, "expression", m, idx, dd))
+                continue
             order = np.argsort(verts, kind="stable")
             verts, d = np.asarray(verts)[order], np.asarray(d)[order]
-            expr_targets.append(len(targets))
             targets.append(
                 MorphTarget(
                     nm, "expression", m, verts.astype(np.int32), (sigma[verts] * d).astype(np.float32, copy=False)
@@ -637,7 +690,7 @@ def plan_export(
     expr_dense = None
     if settings.shape_targets:
         for n, nm in enumerate(unique_names(layout.shape_names, taken, "shape_")):
-            idx, d = _sparse(sigma * model.shape_basis[n].astype(np.float64), settings.threshold)
+            idx, d = _sparse(to_mesh(sigma * model.shape_basis[n].astype(np.float64)), settings.threshold)
             targets.append(MorphTarget(nm, "shape", n, idx, d))
     num_fixed = len(targets)
 
@@ -672,27 +725,30 @@ def plan_export(
         blend = slots.blend(a.reshape(-1, 12).astype(np.float64)).reshape(-1, 3, 4)
         if settings.exact:
             # the bind-space vertex whose LBS with the exported skeleton equals the model's vertex
-            rhs = out.vertices.astype(np.float64) - blend[:, :, 3]
+            rhs = to_mesh(out.vertices) - blend[:, :, 3]
             target = np.linalg.solve(blend[:, :, :3], rhs[..., None])[..., 0]
             c = target - x
             if corr and out.correctives is not None:
-                max_comp = max(max_comp, float(np.abs(c - sigma * out.correctives).max()))
+                max_comp = max(max_comp, float(np.abs(c - to_mesh(sigma * out.correctives)).max()))
             else:
                 max_comp = max(max_comp, float(np.abs(c).max()))
         else:
-            c = sigma * out.correctives if (corr and out.correctives is not None) else np.zeros((V, 3))
+            cf = (
+                sigma * out.correctives if (corr and out.correctives is not None) else np.zeros((model.num_vertices, 3))
+            )
             if not settings.expressions:  # expressions have no targets: fold them in (rest-space mapping)
                 if expr_dense is None:
                     expr_dense = [model.expression_delta(m) for m in range(model.num_expression)]
                 for m, (verts, d) in enumerate(expr_dense):
                     if p.expression[m] != 0.0:
-                        c[verts] += sigma[verts] * p.expression[m] * d
+                        cf[verts] += sigma[verts] * p.expression[m] * d
+            c = to_mesh(cf)
         c[np.abs(c).max(axis=1) <= settings.threshold] = 0.0
         corr_offsets.append(c if np.any(c) else None)
         # self-check: what a reader computes from the written (float32) data vs the model
         xf = x + c.astype(np.float32)
         pred = np.einsum("vij,vj->vi", blend[:, :, :3], xf) + blend[:, :, 3]
-        max_err = max(max_err, float(np.abs(pred - out.vertices).max()))
+        max_err = max(max_err, float(np.abs(pred - to_mesh(out.vertices)).max()))
 
     schedule: BakeSchedule | None = None
     corr_targets: list[MorphTarget] = []
@@ -721,8 +777,8 @@ def plan_export(
         identity=ident,
         skeleton=skel,
         bind_vertices=bind.astype(np.float32),
-        skin_indices=np.asarray(model.skin_indices, dtype=np.int64),
-        skin_weights=np.asarray(model.skin_weights, dtype=np.float32),
+        skin_indices=skin_indices,
+        skin_weights=skin_weights,
         targets=targets,
         frames=frames,
         frame_params=frame_params,
@@ -732,6 +788,7 @@ def plan_export(
         correctives_on=corr,
         schedule=schedule,
         max_compensation=max_comp,
+        surface=surface,
     )
     plan.max_plan_error = max_err
     plan.info = {

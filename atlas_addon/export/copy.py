@@ -91,7 +91,7 @@ def build(
             roll = armature_io.create_bones(bpy.context, rig, view_layer, sk.names, sk.parents, sk.matrices, sk.lengths)
         order = armature_io.bone_order(rig, sk.names)
 
-        sizes, corners, uvs = rp.mesh_topology(model)
+        sizes, corners, uvs = plan.topology
         me = mesh_io.create_mesh(mesh_name, plan.bind_vertices, sizes, corners, uvs, smooth=True)
         created.append(me)
         for mat in materials:

@@ -207,6 +207,19 @@ def _frames(scene, settings: ep.ExportSettings) -> list[int]:
     return list(range(start, end + 1, max(1, int(settings.frame_step))))
 
 
+def _lod_for(rig, model, settings: ep.ExportSettings) -> str:
+    """The mesh to write: the settings' level of detail, else the one the character shows."""
+    name = rig.atlas.lod if settings.lod is None else settings.lod
+    if name in ("", "full"):
+        return ""
+    if name not in model.lod_names:
+        if settings.lod is None:  # a character whose stored LOD its model lost: the full mesh
+            return ""
+        levels = ", ".join(model.lod_names) or "none"
+        raise ep.ExportError(f"model '{model.name}' has no level of detail {name!r} (levels: {levels})")
+    return name
+
+
 def _resolve_correctives(rig, model, mode: str, warnings: list[str]) -> bool:
     a = rig.atlas
     if mode == "OFF" or not model.has_correctives:
@@ -314,6 +327,7 @@ def iter_export(
     frames = _frames(scene, settings)
     warnings: list[str] = []
     corr = _resolve_correctives(rig, model, settings.correctives, warnings)
+    lod = _lod_for(rig, model, settings)
     yield 0.02, f"exporting '{rig.name}' to {target.name}", None
 
     sampler = _Sampler(rig, model)
@@ -339,7 +353,7 @@ def iter_export(
     warnings.extend(sorted(sampler.warnings))
     mark("sample")
 
-    plan = ep.plan_export(model, identity, samples, settings, name=rig.name, correctives_on=corr)
+    plan = ep.plan_export(model, identity, samples, settings, name=rig.name, correctives_on=corr, lod=lod)
     mark("plan")
     yield 0.55, f"planned {len(plan.targets)} morph targets", None
 

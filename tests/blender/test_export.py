@@ -502,3 +502,32 @@ def rp_shape_names(model):
     from atlas_addon.core import rigplan as rp
 
     return rp.param_layout(model).shape_names
+
+
+def test_levels_of_detail(default_body_path, tmp_path):
+    """A character showing a level of detail exports that mesh (the barycentric map of the full
+    model, exact: the map is linear); ``lod=`` picks another one, or the full mesh."""
+    rig = api.create_human(bpy.context, model=default_body_path)
+    model = api.model_of(rig)
+    name = "decimated_10" if "decimated_10" in model.lod_names else model.lod_names[-1]
+    api.set_lod(rig, name)
+    p = api.get_params(rig)
+    p.pose = api.pose_preset(rig, "DEMO")
+    p.expression[model.expression_names.index("jawOpen")] = 0.5
+    api.set_params(rig, p)
+    p = api.get_params(rig)
+    res = api.export_character(rig, tmp_path / "lod.usdc", "USD")
+    plan = res.plan
+    assert plan.lod == name and plan.num_vertices == model.lod(name)[1].shape[0]
+    want = plan.to_mesh(model.forward(p).vertices)
+    rb = verify.read_usd(res.path, res.frames)
+    assert rb.points[0].shape == want.shape and verify.max_error(rb, [want]) <= TOL
+    assert set(model.expression_names) <= set(rb.morph_names)
+    res = api.export_character(rig, tmp_path / "lod.glb", "GLTF")
+    bind = res.plan.to_mesh(_bind(model, p))
+    rb = verify.read_gltf(res.path, bind, res.frames)
+    assert verify.max_error(rb, [want]) <= TOL and rb.info["max_influences"] <= 8
+    full = api.export_character(rig, tmp_path / "full.usdc", "USD", lod="full")
+    assert full.plan.num_vertices == model.num_vertices
+    with pytest.raises(ep.ExportError, match="no level of detail"):
+        api.export_character(rig, tmp_path / "x.usdc", "USD", lod="nope")
