@@ -49,7 +49,8 @@ def _default_path_or_skip():
 
 @pytest.fixture(scope="session")
 def default_body_path():
-    """Path of the default body (skipped / failed loudly when missing, as above)."""
+    """Path of the default body alone, for properties only it has (fingers, hand basis, LODs) and
+    for module-scoped fixtures (skipped / failed loudly when missing, as above)."""
     return _default_path_or_skip()
 
 
