@@ -244,4 +244,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from atlas_addon.bpy_exit import run_and_exit  # bpy 4.2/4.5 cannot exit normally
+
+    run_and_exit(main)

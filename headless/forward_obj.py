@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+from atlas_addon.bpy_exit import run_and_exit  # noqa: E402
 from atlas_addon.core import Params, default_model_path, load_model  # noqa: E402
 from atlas_addon.core.testing import make_test_model  # noqa: E402
 
@@ -83,4 +84,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_and_exit(main)  # the one exit path of every headless job (a plain sys.exit here: no bpy loaded)

@@ -267,4 +267,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Not sys.exit: bpy 4.2 segfaults and 4.5 hangs in their C exit handlers (atlas_addon/bpy_exit.py).
+    from atlas_addon.bpy_exit import run_and_exit
+
+    run_and_exit(main)

@@ -1,8 +1,16 @@
 #!/usr/bin/env bash
 # Idempotent set-up of the pinned development environment in .venv (Python 3.11 required:
-# bpy 5.0.1 wheels exist only for CPython 3.11). Re-installs only when requirements.txt changes.
+# the bpy wheels exist only for CPython 3.11). Re-installs only when requirements.txt changes.
+#
+# The Blender-version matrix (scripts/test_matrix.sh) re-uses this with two variables:
+#   ATLAS_VENV=.cache/venv-bpy-4.2 ATLAS_BPY=4.2.23 bash scripts/setup.sh
+# installs the same pinned requirements with bpy==ATLAS_BPY instead of the requirements.txt pin
+# (numpy stays at its pin: 1.26.4 is what bpy 4.5/5.0 require, and bpy 4.2's wheel declares no numpy
+# bound at all, so without the pin pip would give it a numpy 2 that Blender 4.2 was never built with).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+VENV="${ATLAS_VENV:-.venv}"
+BPY="${ATLAS_BPY:-}"
 PY="${PYTHON:-}"
 if [ -z "$PY" ]; then
   for cand in python3.11 python3; do
@@ -11,17 +19,22 @@ if [ -z "$PY" ]; then
     fi
   done
 fi
-[ -n "$PY" ] || { echo "setup: Python 3.11 is required (bpy 5.0.1 is built for CPython 3.11)" >&2; exit 1; }
-stamp=".venv/.requirements.sha256"
-want="$(sha256sum requirements.txt | cut -d' ' -f1)"
-if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+[ -n "$PY" ] || { echo "setup: Python 3.11 is required (the bpy wheels are built for CPython 3.11)" >&2; exit 1; }
+reqs="$(cat requirements.txt)"
+if [ -n "$BPY" ]; then
+  reqs="$(printf '%s\n' "$reqs" | sed -E "s/^bpy==.*/bpy==${BPY}/")"
+fi
+stamp="$VENV/.requirements.sha256"
+want="$(printf '%s\n' "$reqs" | sha256sum | cut -d' ' -f1)"
+if [ -x "$VENV/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
-echo "setup: creating .venv with pinned packages (bpy is ~1.2 GB, first run takes a minute)"
-"$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -r requirements.txt
-# OpenImageIO 3.0.10.1 declares numpy>=2 but works with numpy 1.26 (which bpy 5.0.1 needs).
-.venv/bin/python -m pip install -q --no-deps OpenImageIO==3.0.10.1
-.venv/bin/python -c "import bpy, numpy, pxr; print('setup: bpy', bpy.app.version_string, 'numpy', numpy.__version__)"
+echo "setup: creating $VENV with pinned packages (bpy${BPY:+ $BPY} is ~1.2 GB, first run takes a minute)"
+"$PY" -m venv "$VENV"
+"$VENV/bin/python" -m pip install -q --upgrade pip
+printf '%s\n' "$reqs" > "$VENV/requirements.txt"
+"$VENV/bin/python" -m pip install -q -r "$VENV/requirements.txt"
+# OpenImageIO 3.0.10.1 declares numpy>=2 but works with numpy 1.26 (which bpy 4.5/5.0 need).
+"$VENV/bin/python" -m pip install -q --no-deps OpenImageIO==3.0.10.1
+"$VENV/bin/python" -c "import bpy, numpy, pxr; print('setup: bpy', bpy.app.version_string, 'numpy', numpy.__version__)"
 echo "$want" > "$stamp"
