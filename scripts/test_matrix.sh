@@ -18,6 +18,7 @@ PINNED="$(sed -nE 's/^bpy==([0-9.]+).*/\1/p' requirements.txt)"
 mkdir -p .cache/matrix
 rows=()
 status=0
+tot_p=0; tot_f=0; tot_s=0
 t_all=$(date +%s)
 for v in $VERSIONS; do
   mm="${v%.*}"
@@ -30,6 +31,7 @@ for v in $VERSIONS; do
     cat "$log.setup" >&2
     rows+=("$(printf '| %-7s | %6s | %6s | %7s | %7s | %7s | %3s | %s |' "$v" - - - - "$(($(date +%s) - t0))" - "set-up failed")")
     status=1
+    tot_f=$((tot_f + 1))
     continue
   fi
   t_setup=$(($(date +%s) - t0))
@@ -46,12 +48,16 @@ for v in $VERSIONS; do
   [ "$rc" -eq 124 ] && note="TIMEOUT after ${TIMEOUT} s (hang?)"
   [ "$rc" -ne 0 ] && [ "$rc" -ne 124 ] && note="FAILED (rc $rc), see $log"
   [ "$rc" -ne 0 ] && status=1
+  tot_p=$((tot_p + passed)); tot_f=$((tot_f + failed)); tot_s=$((tot_s + skipped))
+  # a crash or hang after green tests is a failure too: count the run once in the closing line
+  [ "$rc" -ne 0 ] && [ "$failed" -eq 0 ] && tot_f=$((tot_f + 1))
   rows+=("$(printf '| %-7s | %6s | %6s | %7s | %7s | %7s | %3s | %s |' "$v" "$passed" "$failed" "$skipped" "$secs" "$t_setup" "$rc" "$note")")
-  tail -n 3 "$log"
+  if [ "$rc" -eq 0 ]; then tail -n 1 "$log"; else tail -n 80 "$log"; fi
 done
 echo
 echo "| bpy     | passed | failed | skipped | tests s | setup s |  rc | result |"
 echo "|---------|--------|--------|---------|---------|---------|-----|--------|"
 for r in "${rows[@]}"; do echo "$r"; done
-echo "matrix: total $(($(date +%s) - t_all)) s"
+echo "matrix: total $(($(date +%s) - t_all)) s (set-up included)"
+echo "matrix: $tot_p passed, $tot_f failed, $tot_s skipped"
 exit $status
