@@ -1,6 +1,7 @@
 """headless/make_human.py: .blend + preview PNG + JSON summary, re-read by independent readers."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,13 +13,17 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "headless" / "make_human.py"
 
 
-def _run(args, cwd):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+def _run(args, cwd, env=None):
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True, timeout=300, env=env
+    )
 
 
 @pytest.fixture(scope="module")
 def headless_run(tmp_path_factory, test_model_path):
     out = tmp_path_factory.mktemp("headless")
+    (out / "tmp").mkdir()
+    env = dict(os.environ, TMPDIR=str(out / "tmp"))  # Blender's session temp directory goes here
     proc = _run(
         [
             "--model",
@@ -37,13 +42,19 @@ def headless_run(tmp_path_factory, test_model_path):
             "jawOpen=0.5",
         ],
         cwd=out,
+        env=env,
     )
     return proc, out
 
 
 def test_outputs(headless_run, test_model_path):
+    """The job in a subprocess: rc 0 (bpy 4.2 used to give -11 here, 4.5 to hang), every output."""
     proc, out = headless_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    # the job's exit (atlas_addon.bpy_exit) flushed its last line and removed Blender's temp directory
+    atlas_lines = [line for line in proc.stdout.splitlines() if line.startswith("[atlas] ")]
+    assert atlas_lines[-1].startswith("[atlas] wrote json: ")
+    assert not list((out / "tmp").glob("blender_*"))
     assert "[atlas] creating the character" in proc.stdout and "[atlas] wrote json" in proc.stdout
     summary = json.loads((out / "ATLAS_seed3.json").read_text())
     assert summary["identity"] == {"preset": None, "seed": 3} and summary["pose"] == "demo"
