@@ -27,6 +27,9 @@ assert rig.atlas.role == "RIG" and rig.atlas.body is not None
 bpy.ops.preferences.addon_disable(module=mods[0])
 assert not hasattr(bpy.types.Object, "atlas") and not hasattr(bpy.types, "ATLAS_PT_main")
 print("EXTENSION-OK", mods[0])
+# the exit helper ships in the zip; it is what a bpy-module script must end with (bpy 4.2/4.5)
+import importlib
+importlib.import_module(mods[0] + ".atlas_addon.bpy_exit").exit_process(0)
 """
 
 
