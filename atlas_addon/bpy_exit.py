@@ -84,9 +84,9 @@ def _flush_python() -> None:
 def _flush_c_stdio() -> None:
     try:
         libc = ctypes.CDLL(None)  # the process's own C library (Linux, macOS)
-    except OSError:  # pragma: no cover - Windows has no "current process" CDLL
-        return
-    libc.fflush(None)  # fflush(NULL) flushes every C output stream
+        libc.fflush(None)  # fflush(NULL) flushes every C output stream
+    except (OSError, TypeError, AttributeError):  # Windows: no "current process" CDLL (CDLL(None) is a TypeError)
+        pass
 
 
 def _remove_blender_tempdir() -> None:
