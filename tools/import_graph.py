@@ -26,6 +26,7 @@ PACKAGE = ROOT / "atlas_addon"
 LAYERS: dict[str, int] = {
     "core": 0,
     "log": 0,
+    "bpy_exit": 0,
     "bridge": 1,
     "preferences": 2,
     "character": 3,
@@ -44,6 +45,7 @@ LAYERS: dict[str, int] = {
 ROOMS: dict[str, str] = {
     "core": "bpy-free maths + plans",
     "log": "bpy-free logging",
+    "bpy_exit": "process exit (bpy module)",
     "bridge": "foreach_get/set only",
     "preferences": "add-on preferences",
     "character": "body, model, params",
