@@ -199,4 +199,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from atlas_addon.bpy_exit import run_and_exit  # bpy 4.2/4.5 cannot exit normally
+
+    run_and_exit(main)
