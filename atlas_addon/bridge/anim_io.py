@@ -1,11 +1,13 @@
 """Animation data access that differs across Blender versions, and bulk keyframe writes.
 
-Blender 4.4 introduced slotted actions (f-curves live in a channel bag per slot); 5.0 removed the
-legacy ``Action.fcurves``. :func:`fcurves` returns the f-curve collection of the action assigned to
-an AnimData block on any supported version (4.2+), or None. :func:`new_action` creates an action
-for one object (with its slot on 4.4+) and :func:`write_fcurve` fills an f-curve with one
-``foreach_set`` per property (``co``, ``interpolation``): ~4 µs per key instead of ~60 µs for
-``keyframe_insert``.
+Blender 4.4 introduced slotted actions (f-curves live in a channel bag per slot, in a keyframe strip
+of a layer); 5.0 removed the legacy ``Action.fcurves``, added the ``bpy_extras.anim_utils`` helpers
+that 4.4/4.5 lack (``action_ensure_channelbag_for_slot``, ``animdata_get_channelbag_for_assigned_slot``)
+and a ``group_name`` argument to ``fcurves.new``. :func:`fcurves` returns the f-curve collection of
+the action assigned to an AnimData block on any supported version (4.2+), or None. :func:`new_action`
+creates an action for one object (with its slot on 4.4+) and :func:`write_fcurve` fills an f-curve
+with one ``foreach_set`` per property (``co``, ``interpolation``): ~4 µs per key instead of ~60 µs
+for ``keyframe_insert``. All three are run on bpy 4.2, 4.5 and 5.0 by ``scripts/test_matrix.sh``.
 """
 
 from __future__ import annotations
@@ -30,13 +32,18 @@ def fcurves(ad):
         return None
     try:
         anim_utils = _anim_utils()
-        getter = getattr(anim_utils, "animdata_get_channelbag_for_assigned_slot", None)
+        getter = getattr(anim_utils, "animdata_get_channelbag_for_assigned_slot", None)  # 5.0+
         if getter is not None:
             bag = getter(ad)
             return bag.fcurves if bag is not None else None
+        slot = getattr(ad, "action_slot", None)  # 4.4/4.5: the assigned slot's bag, not the legacy first one
+        by_slot = getattr(anim_utils, "action_get_channelbag_for_slot", None)
+        if slot is not None and by_slot is not None:
+            bag = by_slot(ad.action, slot)
+            return bag.fcurves if bag is not None else None
     except Exception:  # noqa: BLE001 - unknown API shape
         return None
-    return getattr(ad.action, "fcurves", None)
+    return getattr(ad.action, "fcurves", None)  # 4.2/4.3: no slots
 
 
 def new_action(obj, name: str):
@@ -49,7 +56,13 @@ def new_action(obj, name: str):
     if slots is None:
         return action, None, action.fcurves
     slot = slots.new(obj.id_type, obj.name)
-    bag = _anim_utils().action_ensure_channelbag_for_slot(action, slot)
+    ensure = getattr(_anim_utils(), "action_ensure_channelbag_for_slot", None)
+    if ensure is not None:  # 5.0+
+        bag = ensure(action, slot)
+    else:  # 4.4/4.5: the bag lives in a keyframe strip of a layer, made here as 5.0's helper does
+        layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+        strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+        bag = strip.channelbag(slot, ensure=True)
     return action, slot, bag.fcurves
 
 
@@ -69,10 +82,15 @@ def write_fcurve(
     fcs, data_path: str, index: int, frames: np.ndarray, values: np.ndarray, group: str = "", interpolation="LINEAR"
 ):
     """Create one f-curve with a key per (frame, value) (float32, as Blender stores keys)."""
-    try:
+    try:  # 5.0 channel bags: new(data_path, index, group_name)
         fc = fcs.new(data_path=data_path, index=index, group_name=group) if group else fcs.new(data_path, index=index)
-    except TypeError:  # Blender < 4.4: Action.fcurves.new(data_path, index, action_group)
-        fc = fcs.new(data_path, index=index, action_group=group)
+    except TypeError:
+        try:  # Blender < 4.4: Action.fcurves.new(data_path, index, action_group)
+            fc = fcs.new(data_path, index=index, action_group=group)
+        except TypeError:  # 4.4/4.5 channel bags: new(data_path, index); the group is set on the curve
+            fc = fcs.new(data_path, index=index)
+            bag = fcs.data  # the channel bag owning the collection
+            fc.group = bag.groups.get(group) or bag.groups.new(group)
     n = len(frames)
     kp = fc.keyframe_points
     kp.add(n)
