@@ -34,6 +34,7 @@ from ... import character
 from ...bridge import anim_io, armature_io
 from ...bridge import corrective_io as cio
 from ...core import caches, naming
+from ...core import lod as core_lod
 from ...core.kinds import CorrectiveTarget, Role
 from ...core.live import LiveCorrectives
 from ...core.rotation import channel_rotations
@@ -55,10 +56,11 @@ class _Entry:
         self.live = LiveCorrectives(model, self.names)
         self.model = model
         self.mesh_name = body.data.name
-        self.num_vertices = model.num_vertices
+        self.lod = _lod_of(rig, model)  # None: the full mesh; else offsets are mapped onto the LOD
+        self.num_vertices = model.num_vertices if self.lod is None else self.lod.num_vertices
         self.buf = np.empty(len(self.names) * 16, dtype=np.float32)
-        self.basis = np.empty(model.num_vertices * 3, dtype=np.float32)
-        self.out = np.empty(model.num_vertices * 3, dtype=np.float32)
+        self.basis = np.empty(self.num_vertices * 3, dtype=np.float32)
+        self.out = np.empty(self.num_vertices * 3, dtype=np.float32)
         self.dirty = True  # force a write on the next evaluation
         self.nonzero = True  # the key may hold non-zero offsets
         self.fcurves: tuple | None = None  # (signature, [(bone, kind, index, fcurve)])
@@ -141,10 +143,9 @@ def _entry(rig):
         model = character.model_for(rig)
         if model.correctives is None:
             return None
-        if model.num_vertices != len(cio.key_points(kb)):
-            return _off(
-                rig, "vertices", f"its body has {len(cio.key_points(kb))} vertices, its model {model.num_vertices}"
-            )
+        expected = _expected_vertices(rig, model)  # the model's, or its level of detail's (rig.atlas.lod)
+        if expected != len(cio.key_points(kb)):
+            return _off(rig, "vertices", f"its body has {len(cio.key_points(kb))} vertices, its model {expected}")
         try:
             e = _Entry(rig, body, model)
         except KeyError as exc:  # a bone the model does not know (or one missing)
@@ -277,8 +278,29 @@ def _may_write(scene, depsgraph) -> bool:
     return True
 
 
+# ---------------------------------------------------------------------------------------- LODs
+def _lod_of(rig, model):
+    """The :class:`~atlas_addon.core.lod.LodMesh` of the character's body, or None (full mesh)."""
+    name = rig.atlas.lod
+    if not name or name not in model.lod_names:
+        return None
+    return core_lod.lod_mesh(model, name)
+
+
+def _expected_vertices(rig, model) -> int:
+    return character.expected_vertices(rig, model)
+
+
+def _mapped(e: _Entry, delta: np.ndarray | None) -> np.ndarray | None:
+    """Full-resolution offsets (V, 3) -> the body's vertices (the LOD's barycentric map)."""
+    if delta is None or e.lod is None:
+        return delta
+    return e.lod.map(delta)
+
+
 # ---------------------------------------------------------------------------------------- write
 def _write(e: _Entry, key, kb, basis_kb, delta: np.ndarray | None, rig=None) -> None:
+    delta = _mapped(e, delta)
     helper = rig.atlas.corrective_helper if (rig is not None and e.helper_name) else None
     if helper is not None:
         if delta is None:
@@ -552,7 +574,7 @@ def evaluate_now(rig, depsgraph=None) -> np.ndarray | None:
     e.live.update_from_host(e.buf)
     _apply(rig, e, key, kb, basis_kb, None, True)
     if rig.atlas.correctives and not rig.atlas.correctives_baked:
-        return e.live.delta.copy()
+        return _mapped(e, e.live.delta).copy()
     return np.zeros((e.num_vertices, 3))
 
 
