@@ -239,4 +239,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from atlas_addon.bpy_exit import run_and_exit  # bpy 4.2/4.5 cannot exit normally
+
+    run_and_exit(main)
