@@ -29,12 +29,14 @@ from .core import Model, Params, default_model_path, posing
 from .core import hands as core_hands
 from .core import lod as core_lod
 from .core.errors import AtlasError, AtlasModelError, ParamsError
+from .core.fitting import FitSettings
 from .core.kinds import CorrectiveTarget, Role
 from .core.measure import Measurements, measure
 from .core.sequence import ParamsSequence
 from .drivers import duplicates
 from .drivers.correctives import bake, evaluator
 from .drivers.correctives import sink as corrective_sink
+from .fit import job as fit_job
 from .rig import builder, repair
 from .rig import hands as rig_hands
 from .rig import lod as rig_lod
@@ -52,10 +54,12 @@ __all__ = [
     "evaluated_joint_matrices",
     "evaluated_vertices",
     "find_characters",
+    "fit_image",
     "get_params",
     "hand_pose",
     "hand_presets",
     "import_bvh",
+    "iter_fit_image",
     "key_hand_pose",
     "load_params_sequence",
     "lod",
@@ -82,6 +86,7 @@ __all__ = [
     "solve_to_targets",
     "sync_hand_sliders",
     "targets_from_current",
+    "use_fit_camera",
 ]
 
 
@@ -533,3 +538,75 @@ def set_lod(armature, name: str | None) -> None:
     The LOD mesh deforms like the full body through the model's barycentric vertex map: shape keys,
     skin weights, UVs and live correctives are all mapped; exports see the LOD mesh."""
     rig_lod.set_lod(_rig(armature), name)
+
+
+# ------------------------------------------------------------------ single-image fitting (issue 12)
+def iter_fit_image(
+    armature=None,
+    image: str = "",
+    mask: str | None = None,
+    keypoints: str | None = None,
+    focal_px: float | None = None,
+    settings=None,
+    scene=None,
+    name: str = "ATLAS",
+):
+    """Step generator of :func:`fit_image`: yields ``core.fitting.FitProgress``, returns the
+    ``FitResult``. Nothing is written before the last step; closing the generator cancels."""
+    scene = scene or bpy.context.scene
+    if armature is not None:
+        rig = _rig(armature)
+        model = character.model_for(rig)
+        start = character.get_params(rig, model)
+        model_arg = None
+    else:
+        rig, start = None, None
+        model, path = _resolve(None)
+        model_arg = path or None
+    job = fit_job.prepare(fit_job.FitRequest(image, mask, keypoints, focal_px), start)
+    if settings is None:
+        settings = FitSettings.for_photos()
+    job = yield from fit_job.iter_fit_image(model, job, settings)
+    if rig is None:
+        rig = create_human(scene, model=model_arg, params=job.result.params, name=name)
+    fit_job.apply_result(scene, rig, job, model)
+    job.result.applied_to = rig
+    return job.result
+
+
+def fit_image(
+    armature=None,
+    image: str = "",
+    mask: str | None = None,
+    keypoints: str | None = None,
+    focal_px: float | None = None,
+    settings=None,
+    scene=None,
+    progress=None,
+):
+    """Fit a character to one photo (see docs/fitting.md) and return the ``core.fitting.FitResult``.
+
+    armature : the character to fit (None = a new character with the default model)
+    image, mask, keypoints : file paths (mask and keypoints optional; without keypoints the optional
+        MediaPipe detector runs and its mask is used when no mask is given)
+    focal_px : focal length in pixels (None = estimate); see ``core.fitting.focal_mm_to_px``
+    settings : ``core.fitting.FitSettings`` (default: ``FitSettings.for_photos()``, tolerant of clothing)
+    progress : optional callable receiving each ``FitProgress``
+
+    On success the character carries the fitted shape, skeleton latents, pose and global transform
+    (expression kept), ``ATLAS_fit_camera`` matches the photo (``result.applied_to`` is the rig).
+    Bad inputs raise ``FitError`` subclasses and change nothing.
+    """
+    gen = iter_fit_image(armature, image, mask, keypoints, focal_px, settings, scene)
+    try:
+        while True:
+            step = next(gen)
+            if progress is not None:
+                progress(step)
+    except StopIteration as stop:
+        return stop.value
+
+
+def use_fit_camera(armature, scene=None):
+    """Make the character's ``ATLAS_fit_camera`` the scene camera with the photo's resolution."""
+    return fit_job.use_fit_camera(scene or bpy.context.scene, _rig(armature))
