@@ -33,6 +33,7 @@ __all__ = [
     "is_rig",
     "iter_rigs",
     "key_owner",
+    "keyframe_params",
     "model_for",
     "preset_names_for",
     "problems",
@@ -405,6 +406,28 @@ def _apply_bone_channels(rig, model, skeleton, offsets, force: bool) -> bool:
     if wrote:
         rig.update_tag()
     return wrote
+
+
+def keyframe_params(rig, frame: float, identity: bool = False) -> int:
+    """Insert keyframes for the current parameters at ``frame`` (pose bones in their rotation mode,
+    object location/rotation, expressions; the identity collections with ``identity``)."""
+    n = 0
+    for pb in rig.pose.bones:
+        prop = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(
+            pb.rotation_mode, "rotation_euler"
+        )
+        pb.keyframe_insert(prop, frame=frame)
+        n += 1
+    rig.keyframe_insert("location", frame=frame)
+    rig.keyframe_insert("rotation_euler", frame=frame)
+    n += 2
+    a = rig.atlas
+    colls = [a.expression] + ([a.shape, a.skeleton, a.attributes] if identity else [])
+    for coll in colls:
+        for item in coll:
+            item.keyframe_insert("value", frame=frame)
+            n += 1
+    return n
 
 
 def reset_params(rig, groups, subgroup: str = "", model=None) -> None:

@@ -24,6 +24,7 @@ from bpy.props import (
 
 from . import character
 from .core import caches, ranges
+from .core import export_plan as _ep
 from .core.identity import RIG_VERSION
 from .core.kinds import CorrectiveTarget, ParamGroup, Role
 from .drivers import identity
@@ -188,6 +189,50 @@ ROLE_ITEMS = [
 ]
 
 
+# ---------------------------------------------------------------------- single-image fitting (issue 12)
+class ATLAS_PG_fit_settings(bpy.types.PropertyGroup):
+    """Fit-panel inputs (on the scene, like the Create-panel settings)."""
+
+    image_path: StringProperty(name="Image", subtype="FILE_PATH", description="Photo of one person")
+    mask_path: StringProperty(
+        name="Mask",
+        subtype="FILE_PATH",
+        description="Optional person mask (PNG/EXR, person = non-zero, same size as the image); "
+        "empty = the detector's mask, or none",
+    )
+    keypoints_path: StringProperty(
+        name="Keypoints",
+        subtype="FILE_PATH",
+        description="Optional keypoints JSON (COCO-17, OpenPose BODY_25, BlazePose-33); empty = run the "
+        "optional MediaPipe detector",
+    )
+    estimate_focal: BoolProperty(
+        name="Estimate Focal Length", default=True, description="Estimate the focal length over a small grid"
+    )
+    focal_mm: FloatProperty(
+        name="Focal Length",
+        default=50.0,
+        min=1.0,
+        max=1000.0,
+        unit="CAMERA",
+        description="Lens focal length on a 36 mm sensor (spanning the image's larger side)",
+    )
+
+
+class ATLAS_PG_fit_result(bpy.types.PropertyGroup):
+    """Figures of a character's last fit (shown in the Fit panel)."""
+
+    has_fit: BoolProperty(name="Has Fit", default=False)
+    image_path: StringProperty(name="Image", subtype="FILE_PATH")
+    keypoint_error_px: FloatProperty(name="Keypoint Error", description="Mean keypoint error (px)")
+    mask_iou: FloatProperty(name="Mask IoU", default=-1.0, description="IoU of rendered and target mask (-1 = none)")
+    seconds: FloatProperty(name="Seconds", description="Fit time")
+    focal_px: FloatProperty(name="Focal (px)")
+    width: IntProperty(name="Width")
+    height: IntProperty(name="Height")
+    camera: PointerProperty(type=bpy.types.Object, name="Camera", description="The camera matching the photo")
+
+
 class ATLAS_PG_character(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLE_ITEMS, default=Role.NONE)
     model_path: StringProperty(
@@ -256,6 +301,7 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
     body: PointerProperty(type=bpy.types.Object, name="Body", description="The character's body mesh")
     preset: StringProperty(name="Preset", description="Last preset applied")
     seed: IntProperty(name="Seed", default=0, description="Seed of the last random identity")
+    fit: PointerProperty(type=ATLAS_PG_fit_result)  # single-image fitting (issue 12)
     show_all_shapes: BoolProperty(name="Show All", default=False, description="Show every surface shape slider")
     attribute_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
     expression_groups_ui: CollectionProperty(type=ATLAS_PG_ui_group)
@@ -325,6 +371,64 @@ def _on_scene_model_path(self, context):
     clear_preset_cache()
 
 
+_EXPORT_PRESET_ITEMS: dict[str, list] = {}
+
+
+def export_preset_items(self, context):
+    """Export presets that apply to ``self.format`` (the format's default first)."""
+    fmt = getattr(self, "format", "FBX")
+    items = _EXPORT_PRESET_ITEMS.get(fmt)
+    if items is None:
+        names = [n for n, p in _ep.PRESETS.items() if fmt in p.formats]
+        names.sort(key=lambda n: n != _ep.default_preset(fmt))
+        items = [(n, _ep.PRESETS[n].label, _ep.PRESETS[n].description) for n in names]
+        _EXPORT_PRESET_ITEMS[fmt] = items  # keep references alive (Blender requires it for dynamic enums)
+    return items
+
+
+EXPORT_FORMAT_ITEMS = [
+    ("FBX", "FBX", "Autodesk FBX (.fbx): Unity, Unreal, Maya, MotionBuilder"),
+    ("GLTF", "glTF", "glTF 2.0 binary (.glb): web viewers, Godot, Babylon, three.js"),
+    ("USD", "USD", "Universal Scene Description (.usdc): render and DCC pipelines"),
+]
+EXPORT_CORRECTIVE_ITEMS = [
+    ("AUTO", "As Shown", "Pose correctives as the character shows them (its live switch)"),
+    ("ON", "On", "Always include the pose correctives"),
+    ("OFF", "Off", "Plain skinning, no pose correctives"),
+]
+
+
+class ATLAS_PG_export(bpy.types.PropertyGroup):
+    """Export settings of the N-panel (per scene; the operator has the same properties)."""
+
+    format: EnumProperty(name="Format", items=EXPORT_FORMAT_ITEMS, default="FBX")
+    preset: EnumProperty(name="Preset", items=export_preset_items, description="Target pipeline")
+    animation: BoolProperty(
+        name="Animation", default=False, description="Export a frame range (else the current frame)"
+    )
+    use_scene_range: BoolProperty(name="Scene Range", default=True, description="Use the scene's frame range")
+    frame_start: IntProperty(name="Start", default=1)
+    frame_end: IntProperty(name="End", default=250)
+    frame_step: IntProperty(name="Step", default=1, min=1)
+    correctives: EnumProperty(name="Pose Correctives", items=EXPORT_CORRECTIVE_ITEMS, default="AUTO")
+    exact: BoolProperty(
+        name="Exact Skinning",
+        default=True,
+        description="Fold the skinning difference into the corrective targets so every exported frame "
+        "equals the character (off: plain skinning of the shaped bind mesh)",
+    )
+    expressions: BoolProperty(name="Expressions", default=True, description="Expressions as named morph targets")
+    shape_targets: BoolProperty(
+        name="Shape Targets", default=False, description="Also the surface shape components as morph targets"
+    )
+    usd_points: BoolProperty(
+        name="Points Cache",
+        default=False,
+        description="USD: time-sampled mesh points (an exact geometry cache) instead of a skeleton",
+    )
+    last_path: StringProperty(name="Last Export", subtype="FILE_PATH", description="File of the last export")
+
+
 class ATLAS_PG_scene(bpy.types.PropertyGroup):
     model_path: StringProperty(
         name="Model File",
@@ -335,6 +439,8 @@ class ATLAS_PG_scene(bpy.types.PropertyGroup):
     preset: EnumProperty(name="Preset", items=_preset_items, description="Identity of new characters")
     use_random: BoolProperty(name="Random", default=False, description="Draw a random identity from the model prior")
     seed: IntProperty(name="Seed", default=0, min=0, description="Random seed")
+    export: PointerProperty(type=ATLAS_PG_export, name="Export", description="Export settings")
+
     lod: EnumProperty(name="Detail", items=_lod_items, description="Level of detail of new characters' body mesh")
     hand_amount: FloatProperty(
         name="Amount",
@@ -344,6 +450,7 @@ class ATLAS_PG_scene(bpy.types.PropertyGroup):
         subtype="FACTOR",
         description="How far the hand-pose buttons move the hand from its current pose to the preset",
     )
+    fit: PointerProperty(type=ATLAS_PG_fit_settings)  # single-image fitting (issue 12)
 
 
 PROPERTY_CLASSES = (
@@ -355,6 +462,9 @@ PROPERTY_CLASSES = (
     ATLAS_PG_latent_value,
     ATLAS_PG_attribute_value,
     ATLAS_PG_ui_group,
+    ATLAS_PG_fit_settings,  # before the groups that point to them
+    ATLAS_PG_fit_result,
     ATLAS_PG_character,
+    ATLAS_PG_export,
     ATLAS_PG_scene,
 )

@@ -1,9 +1,9 @@
 """The one place that knows every bpy class of the add-on.
 
 ``register()`` registers :data:`CLASSES` in order (PropertyGroups → preferences → operators →
-panels), adds the pointer properties and the persistent handlers; ``unregister()`` is its exact
-reverse and drops every runtime cache. Register → unregister → register in one process leaves
-nothing behind (tested). :func:`on_reset` is the only handler that clears caches
+panels), adds the pointer properties, the persistent handlers and the File › Export menu entry;
+``unregister()`` is its exact reverse and drops every runtime cache. Register → unregister →
+register in one process leaves nothing behind (tested). :func:`on_reset` is the only handler that clears caches
 (:mod:`atlas_addon.core.caches`: BLEND caches on load, undo and redo).
 """
 

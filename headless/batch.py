@@ -248,52 +248,20 @@ def _reproducible_fbx():
 
 
 def export_files(rig, formats, out_dir: Path, stem: str, animated: bool) -> dict[str, Path]:
-    """USD / glTF / FBX with Blender's exporters (animation when the item has a motion).
+    """USD / glTF / FBX through the export module (``api.export_character``, docs/export.md): the
+    USD, web and Unity presets; the scene's frame range when the item has a motion (correctives
+    baked per frame, exact skinning), else the current pose. FBX bytes are made reproducible."""
+    from atlas_addon import api
 
-    The interim export path of the batch; engine presets, corrective handling and file checks are the
-    export module's (``api.export_character``) once it is available.
-    """
-    import bpy
-
-    from atlas_addon import character
-
-    body = character.body_of(rig)
-    for o in bpy.context.view_layer.objects:
-        o.select_set(o in (rig, body))
-    bpy.context.view_layer.objects.active = rig
+    targets = {"usd": ("USD", ".usdc"), "glb": ("GLTF", ".glb"), "fbx": ("FBX", ".fbx")}
     files: dict[str, Path] = {}
     for fmt in formats:
-        if fmt == "usd":
-            path = out_dir / f"{stem}.usdc"
-            bpy.ops.wm.usd_export(
-                filepath=str(path),
-                selected_objects_only=True,
-                export_armatures=True,
-                export_shapekeys=True,
-                export_animation=animated,
-            )
-        elif fmt == "glb":
-            path = out_dir / f"{stem}.glb"
-            bpy.ops.export_scene.gltf(
-                filepath=str(path),
-                export_format="GLB",
-                use_selection=True,
-                export_morph=True,
-                export_skins=True,
-                export_animations=animated,
-            )
-        elif fmt == "fbx":
-            path = out_dir / f"{stem}.fbx"
-            with _reproducible_fbx():
-                bpy.ops.export_scene.fbx(
-                    filepath=str(path),
-                    use_selection=True,
-                    add_leaf_bones=False,
-                    bake_anim=animated,
-                    use_armature_deform_only=True,
-                )
-        else:
+        if fmt not in targets:
             continue
+        kind, ext = targets[fmt]
+        path = out_dir / f"{stem}{ext}"
+        with _reproducible_fbx() if fmt == "fbx" else contextlib.nullcontext():
+            api.export_character(rig, path, kind, animation=animated)
         files[fmt] = path
     return files
 
@@ -634,4 +602,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Not sys.exit: bpy 4.2 segfaults and 4.5 hangs in their C exit handlers (atlas_addon/bpy_exit.py).
+    from atlas_addon.bpy_exit import run_and_exit
+
+    run_and_exit(main)

@@ -2,9 +2,12 @@
 never writes data and never raises (a broken model shows a message). Measurements are cached by a
 hash of the skeleton parameters (core.measure), so redraws cost a few ``foreach_get`` calls."""
 
+import os
+
 import bpy
 
 from .. import character, preferences
+from ..core import export_plan as ep
 from ..core.kinds import CorrectiveTarget
 from ..core.naming import expression_group
 from ..drivers.correctives import sink as corrective_sink
@@ -288,6 +291,95 @@ class ATLAS_PT_animation(_CharacterPanel, bpy.types.Panel):
             layout.label(text=f"Action: {act.name} ({int(lo)}..{int(hi)})", icon="ACTION")
 
 
+# ---------------------------------------------------------------------- single-image fitting (issue 12)
+class ATLAS_PT_fit(_AtlasPanel, bpy.types.Panel):
+    """Fit the active character (or a new one) to a photo; shows the last fit's figures."""
+
+    bl_idname = "ATLAS_PT_fit"
+    bl_label = "Fit"
+    bl_parent_id = "ATLAS_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.atlas.fit
+        col = layout.column()
+        col.prop(s, "image_path")
+        col.prop(s, "mask_path")
+        col.prop(s, "keypoints_path")
+        row = col.row(align=True)
+        row.prop(s, "estimate_focal", text="Estimate Focal")
+        sub = row.row()
+        sub.enabled = not s.estimate_focal
+        sub.prop(s, "focal_mm", text="")
+        rig = character.active_rig(context)
+        text = f"Fit '{rig.name}'" if rig is not None else "Fit New Character"
+        layout.operator("atlas.fit_image", text=text, icon="IMAGE_REFERENCE")
+        if not s.keypoints_path:
+            layout.label(text="No keypoints file: the optional MediaPipe detector runs", icon="INFO")
+        if rig is None or not rig.atlas.fit.has_fit:
+            return
+        f = rig.atlas.fit
+        box = layout.box()
+        box.label(text="Last fit", icon="CHECKMARK")
+        grid = box.grid_flow(columns=2, even_columns=True)
+        grid.label(text="Keypoint error")
+        grid.label(text=f"{f.keypoint_error_px:.1f} px")
+        grid.label(text="Mask IoU")
+        grid.label(text="—" if f.mask_iou < 0 else f"{f.mask_iou:.3f}")
+        grid.label(text="Time")
+        grid.label(text=f"{f.seconds:.1f} s")
+        grid.label(text="Photo")
+        grid.label(text=f"{f.width}×{f.height} px")
+        if f.camera is not None:
+            box.operator("atlas.fit_use_camera", icon="CAMERA_DATA")
+
+
+class ATLAS_PT_export(_CharacterPanel, bpy.types.Panel):
+    """Export for animation pipelines (the settings live on the scene; File › Export has the same)."""
+
+    bl_idname = "ATLAS_PT_export"
+    bl_label = "Export"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        rig = character.active_rig(context)
+        s = context.scene.atlas.export
+        col = layout.column(align=True)
+        col.prop(s, "format")
+        col.prop(s, "preset")
+        col = layout.column(align=True)
+        col.prop(s, "animation", text="Animation (frame range)")
+        if s.animation:
+            col.prop(s, "use_scene_range")
+            if not s.use_scene_range:
+                row = col.row(align=True)
+                row.prop(s, "frame_start")
+                row.prop(s, "frame_end")
+            col.prop(s, "frame_step")
+        col = layout.column(align=True)
+        if rig.atlas.has_correctives:
+            col.prop(s, "correctives")
+            if s.correctives == "AUTO" and not rig.atlas.correctives:
+                col.label(text="Live correctives are off: not exported", icon="INFO")
+        col.prop(s, "expressions")
+        col.prop(s, "shape_targets")
+        col.prop(s, "exact")
+        if s.format == "USD":
+            col.prop(s, "usd_points")
+        op = layout.operator("atlas.export_character", text="Export…", icon="EXPORT")
+        op.use_scene_settings = True
+        ext = os.path.splitext(s.last_path)[1].lower()
+        if s.last_path and ext in ep.FORMAT_EXTENSIONS.get(s.format, ()):
+            row = layout.row()
+            row.operator_context = "EXEC_DEFAULT"  # no file browser: write the last file again
+            op = row.operator("atlas.export_character", text="Export Again", icon="FILE_REFRESH")
+            op.use_scene_settings = True
+            op.filepath = bpy.path.abspath(s.last_path)
+            layout.label(text=bpy.path.basename(s.last_path), icon="FILE")
+
+
 PANEL_CLASSES = (
     ATLAS_PT_main,
     ATLAS_PT_create,
@@ -298,4 +390,6 @@ PANEL_CLASSES = (
     ATLAS_PT_pose,
     *artist_panels.PANEL_CLASSES,
     ATLAS_PT_animation,
+    ATLAS_PT_fit,  # single-image fitting (issue 12)
+    ATLAS_PT_export,
 )

@@ -1,6 +1,7 @@
 """headless/make_human.py: .blend + preview PNG + JSON summary, re-read by independent readers."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,13 +13,17 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "headless" / "make_human.py"
 
 
-def _run(args, cwd):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+def _run(args, cwd, env=None):
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True, timeout=300, env=env
+    )
 
 
 @pytest.fixture(scope="module")
 def headless_run(tmp_path_factory, test_model_path):
     out = tmp_path_factory.mktemp("headless")
+    (out / "tmp").mkdir()
+    env = dict(os.environ, TMPDIR=str(out / "tmp"))  # Blender's session temp directory goes here
     proc = _run(
         [
             "--model",
@@ -37,13 +42,19 @@ def headless_run(tmp_path_factory, test_model_path):
             "jawOpen=0.5",
         ],
         cwd=out,
+        env=env,
     )
     return proc, out
 
 
 def test_outputs(headless_run, test_model_path):
+    """The job in a subprocess: rc 0 (bpy 4.2 used to give -11 here, 4.5 to hang), every output."""
     proc, out = headless_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    # the job's exit (atlas_addon.bpy_exit) flushed its last line and removed Blender's temp directory
+    atlas_lines = [line for line in proc.stdout.splitlines() if line.startswith("[atlas] ")]
+    assert atlas_lines[-1].startswith("[atlas] wrote json: ")
+    assert not list((out / "tmp").glob("blender_*"))
     assert "[atlas] creating the character" in proc.stdout and "[atlas] wrote json" in proc.stdout
     summary = json.loads((out / "ATLAS_seed3.json").read_text())
     assert summary["identity"] == {"preset": None, "seed": 3} and summary["pose"] == "demo"
@@ -152,6 +163,51 @@ def test_headless_on_each_model_with_usd(model_path, model, tmp_path):
     skel = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
     joints = [str(j).split("/")[-1] for j in skel.GetJointsAttr().Get()]
     assert sorted(joints) == sorted(model.joint_names)
+
+
+def test_main_job_exports_pass_the_independent_readers(tmp_path):
+    """The exact command of the README (scripts/main.sh; preview render on, which hides the rig
+    just before the exports) writes FBX/glTF/USD that the readers see as the character."""
+    from atlas_addon.core import Params, load_model
+    from atlas_addon.core import export_plan as ep
+    from atlas_addon.export import verify
+
+    out = tmp_path / "main"
+    proc = subprocess.run(
+        ["bash", str(ROOT / "scripts" / "main.sh"), "--out", str(out), "--resolution", "128"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((out / "ATLAS.json").read_text())
+    files = summary["files"]
+    assert {Path(files[k]).name for k in ("fbx", "glb", "usd")} == {"ATLAS.fbx", "ATLAS.glb", "ATLAS.usdc"}
+    model = load_model()
+    p = Params.from_dict(summary["params"])
+    ref = model.forward(p).vertices
+    bind = model.forward(
+        Params(shape=p.shape, skeleton=p.skeleton, skeletal_attributes=p.skeletal_attributes), correctives=False
+    ).vertices
+    smile = model.expression_names.index("mouthSmileLeft")
+    for rb in (
+        verify.read_usd(files["usd"], [1]),
+        verify.read_gltf(files["glb"], bind, [1]),
+        verify.read_fbx(files["fbx"], [1], 24, False),
+    ):
+        assert verify.max_error(rb, [ref]) <= 1e-4, rb.reader
+        assert len(rb.joint_names) == 77 and set(model.expression_names) <= set(rb.morph_names), rb.reader
+        w = dict(zip(rb.morph_names, rb.morph_weights[0]))
+        assert w[model.expression_names[smile]] == pytest.approx(0.35, abs=1e-6), rb.reader
+        assert w[ep.CORRECTIVE_TARGET] == pytest.approx(1.0), rb.reader
+    usd = verify.read_usd(files["usd"], [1])
+    assert usd.info["skeletons"] == 1 and usd.info["animation_bound"]  # the hidden-rig bug is gone
+    if verify.find_gltf_validator() is not None:
+        issues = verify.validate_gltf(files["glb"])["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0
+    fbx = verify.read_fbx(files["fbx"], [1], 24, False)
+    assert fbx.info["max_node_scale_deviation"] < 1e-5
 
 
 def test_headless_artist_controls(model_path, model, tmp_path):
