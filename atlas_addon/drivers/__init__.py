@@ -1,7 +1,13 @@
 """What drives a built body in Blender.
 
 * :mod:`.native`: Blender's own drivers of a character (simple expressions only, so files work with
-  auto-run off), materialised from :func:`atlas_addon.core.driverplan.plan_drivers`.
+  auto-run off), materialised from :func:`atlas_addon.core.driverplan.plan_drivers`: the shape keys
+  reading the Key's parameter mirror.
+* :mod:`.identity`: the handlers that keep the applied identity (the mirror, the static pose-bone
+  channels) equal to the parameters — animated, scripted or edited — outside the per-pose path;
+  :mod:`.stage`: the hidden identity stage where the shape keys are blended once per identity
+  change; :mod:`.migrate`: characters saved by older versions brought to this layout;
+  :mod:`.duplicates`: linked duplicates made characters of their own.
 * :mod:`.correctives`: the live sparse non-linear pose correctives: the persistent handlers that
   evaluate them (:mod:`.correctives.evaluator`), where the offsets go (:mod:`.correctives.sink`:
   a Geometry Nodes helper attribute or the ``ATLAS_corrective`` shape key) and the bake to keyframed
