@@ -228,8 +228,26 @@ def _updated(depsgraph) -> set[int] | None:
 
 
 # ---------------------------------------------------------------------------------------- handlers
+def _may_write(scene, depsgraph) -> bool:
+    """Not from a render started in the UI without *Render › Lock Interface*: Blender renders on
+    another thread then (the live correctives follow the same rule); background renders write."""
+    if depsgraph is not None and depsgraph.mode == "RENDER" and not bpy.app.background:
+        if not scene.render.use_lock_interface:
+            log_once(
+                log,
+                "identity-render-lock",
+                "ATLAS: keyed identity parameters are not applied while rendering from the UI without "
+                "Render > Lock Interface (Blender renders on another thread); enable it.",
+                level=logging.WARNING,
+            )
+            return False
+    return True
+
+
 def _frame_pre(scene, depsgraph) -> None:
     """Animated parameters: apply their values at the new frame before Blender evaluates it."""
+    if not _may_write(scene, depsgraph):
+        return
     frame = scene.frame_current + scene.frame_subframe
     for rig in character.scene_rigs(scene):
         try:
@@ -258,6 +276,8 @@ def _post(scene, depsgraph, frame_change: bool) -> None:
     keep its stage honest, and apply parameters that changed without an update callback
     (``foreach_set``, drivers, NLA; animated values are read from the evaluated rig). A write makes
     Blender evaluate once more. Characters the update did not touch cost nothing."""
+    if not _may_write(scene, depsgraph):
+        return
     updated = _updated(depsgraph)
     for rig in character.scene_rigs(scene):
         try:
