@@ -231,16 +231,16 @@ def _updated(depsgraph) -> set[int] | None:
 def _may_write(scene, depsgraph) -> bool:
     """Not from a render started in the UI without *Render › Lock Interface*: Blender renders on
     another thread then (the live correctives follow the same rule); background renders write."""
-    if depsgraph is not None and depsgraph.mode == "RENDER" and not bpy.app.background:
-        if not scene.render.use_lock_interface:
-            log_once(
-                log,
-                "identity-render-lock",
-                "ATLAS: keyed identity parameters are not applied while rendering from the UI without "
-                "Render > Lock Interface (Blender renders on another thread); enable it.",
-                level=logging.WARNING,
-            )
-            return False
+    ui_render = depsgraph is not None and depsgraph.mode == "RENDER" and not bpy.app.background
+    if ui_render and not scene.render.use_lock_interface:
+        log_once(
+            log,
+            "identity-render-lock",
+            "ATLAS: keyed identity parameters are not applied while rendering from the UI without "
+            "Render > Lock Interface (Blender renders on another thread); enable it.",
+            level=logging.WARNING,
+        )
+        return False
     return True
 
 
