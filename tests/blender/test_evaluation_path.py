@@ -213,3 +213,45 @@ def test_skeleton_channels_are_static_locked_and_follow_the_parameters(model_pat
     np.testing.assert_allclose(got_scale[plan.scale_mask[order]][:, 0], scale[order][plan.scale_mask[order]], rtol=1e-6)
     locks = np.array([tuple(pb.lock_location) for pb in rig.pose.bones])
     assert np.all(locks[m]) and all(all(rig.pose.bones[k].lock_scale) for k in np.nonzero(plan.scale_mask[order])[0])
+
+
+def test_background_render_applies_keyed_identity(test_model_path, tmp_path):
+    """Renders evaluate their own depsgraph: the keyed identity of each rendered frame is applied
+    (frame_change_pre) and the rendered body is Model.forward of that frame's parameters."""
+    from atlas_addon.core import load_model
+
+    model = load_model(test_model_path)
+    rig = api.create_human(bpy.context, model=test_model_path)
+    scene = bpy.context.scene
+    a = rig.atlas
+    for f, (s, e, k) in ((1, (-1.0, 0.0, -1.0)), (3, (2.0, 1.0, 1.5))):
+        a.shape[0].value, a.expression[0].value, a.skeleton[0].value = s, e, k
+        for path in ("atlas.shape[0].value", "atlas.expression[0].value", "atlas.skeleton[0].value"):
+            rig.keyframe_insert(path, frame=f)
+    scene.frame_set(1)
+    seen = []
+
+    def probe(scn, depsgraph=None):  # after our handlers: what the renderer evaluates
+        if depsgraph is None or depsgraph.mode != "RENDER":
+            return
+        ev = rig.evaluated_get(depsgraph)
+        p = character.get_params(ev, model)
+        out = model.forward(p, correctives=True)
+        got = mesh_io.evaluated_vertices(character.body_of(rig), depsgraph)
+        seen.append((scn.frame_current, float(p.shape[0]), float(np.abs(got - out.vertices).max())))
+
+    bpy.app.handlers.frame_change_post.append(probe)
+    try:
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.render.resolution_x = scene.render.resolution_y = 16
+        scene.frame_start, scene.frame_end = 1, 3
+        scene.render.filepath = str(tmp_path / "f_")
+        cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+        scene.collection.objects.link(cam)
+        scene.camera = cam
+        bpy.ops.render.render(animation=True)
+    finally:
+        bpy.app.handlers.frame_change_post.remove(probe)
+    assert [f for f, _, _ in seen] == [1, 2, 3]
+    assert seen[0][1] == pytest.approx(-1.0) and seen[2][1] == pytest.approx(2.0) and -1.0 < seen[1][1] < 2.0
+    assert max(err for _, _, err in seen) <= TOL, seen
