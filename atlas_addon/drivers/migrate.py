@@ -22,7 +22,7 @@ from ..core import identity as ident
 from ..core.errors import AtlasModelError
 from ..log import get_logger
 from . import native, stage
-from .correctives import sink
+from .correctives import evaluator, sink
 
 log = get_logger(__name__)
 
@@ -34,6 +34,17 @@ def set_channel_locks(rig, model) -> None:
     plan = ident.bone_channels(model)
     order = character.bone_order(rig, model)
     armature_io.set_channel_locks(rig, plan.location_mask[order], plan.scale_mask[order])
+
+
+def _shared_with_another_character(rig, body) -> bool:
+    """A version-1 Alt+D copy shares its body mesh with another character's body (version 2 tells
+    them apart by the stage pointer, which version 1 did not have). Migration-time only: a scan."""
+    if body.data.users <= 1:
+        return False
+    return any(
+        o != body and o.type == "MESH" and o.data == body.data and character.rig_of(o) not in (None, rig)
+        for o in bpy.data.objects
+    )
 
 
 def migrate(rig) -> list[str]:
@@ -49,8 +60,11 @@ def migrate(rig) -> list[str]:
         raise AtlasModelError(f"cannot migrate '{rig.name}': its model cannot be loaded ({exc})") from exc
     character.bone_order(rig, model)  # raises AtlasModelError when the bones are not the model's joints
     body = character.body_of(rig)
-    key = body.data.shape_keys if body is not None else None
     done = []
+    if body is not None and _shared_with_another_character(rig, body):
+        body.data = body.data.copy()  # a version-1 linked duplicate: its own mesh and Key before the stage
+        done.append("made a linked duplicate independent")
+    key = body.data.shape_keys if body is not None else None
     removed = native.remove_legacy(rig, key, model)
     if removed:
         done.append(f"removed {removed} version-{old} drivers")
@@ -71,13 +85,19 @@ def migrate(rig) -> list[str]:
 def migrate_all() -> int:
     """Migrate every character of the open file that needs it (the load handler). A character whose
     model is missing is left as it was (its old drivers keep working) and reported. Returns the count."""
-    n = 0
+    done = []
     for obj in list(bpy.data.objects):
         if not character.is_rig(obj) or obj.atlas.rig_version >= ident.RIG_VERSION:
             continue
         try:
             migrate(obj)
-            n += 1
+            done.append(obj)
         except Exception as exc:  # noqa: BLE001 - a load handler must not fail
             log.warning("ATLAS: '%s' was saved by an older add-on and could not be migrated: %s", obj.name, exc)
-    return n
+    for obj in done:  # a new corrective helper holds zeros, and a file's first evaluation runs no update handlers
+        try:
+            if obj.atlas.has_correctives:
+                evaluator.evaluate_now(obj)
+        except Exception as exc:  # noqa: BLE001
+            log.warning("ATLAS: the live correctives of '%s' wait for its next update: %s", obj.name, exc)
+    return len(done)

@@ -1,8 +1,9 @@
 """Files saved before issue 13 (rig version 1) open, are migrated on load and work exactly.
 
-``fixtures/rig_v1/`` was written by the version-1 add-on (``make_fixture.py``): two characters of
-the synthetic model with identity, expressions, pose, live correctives, an animation (bones and a
-surface slider keyed), a user driver on the rig, and the vertices the old add-on evaluated."""
+``fixtures/rig_v1/`` was written by the version-1 add-on (``make_fixture.py``): characters of the
+synthetic model with identity, expressions, pose, live correctives, an animation (bones and a
+surface slider keyed), a user driver on the rig, an Alt+D copy saved while it still shared the
+mesh, and the vertices the old add-on evaluated."""
 
 import shutil
 from pathlib import Path
@@ -56,6 +57,12 @@ def test_version1_file_is_migrated_on_load_and_stays_exact(legacy_file):
         assert [m.name for m in body.modifiers] == [stage.MODIFIER, "ATLAS Pose Correctives", "ATLAS_armature"]
         fcs = list(drivers_native.iter_character_drivers(rig, key))
         assert fcs and all(fc.driver.is_simple_expression or fc.data_path == '["user_value"]' for fc in fcs)
+    # the version-1 linked duplicate got its own mesh, is exact and independent
+    linked = bpy.data.objects["Linked"]
+    assert linked.atlas.rig_version == ident.RIG_VERSION
+    lbody = character.body_of(linked)
+    assert lbody.data != character.body_of(posed).data and stage.stage_problem(linked, lbody) is None
+    np.testing.assert_allclose(api.evaluated_vertices(linked), expected["Linked_1"], atol=TOL)
     # the user's driver and the user's object are kept
     assert posed.animation_data.drivers.find('["user_value"]') is not None
     assert bpy.data.objects["Posed_prop"].parent == posed
@@ -72,6 +79,10 @@ def test_version1_file_is_migrated_on_load_and_stays_exact(legacy_file):
     mirror = np.array(character.body_of(anim).data.shape_keys[ident.MIRROR_PROPERTIES["shape"]])
     assert mirror[0] == pytest.approx(anim.atlas.shape[0].value, abs=1e-6)
     # sliders and poses work, the bones are locked where they carry the skeleton
+    before = api.evaluated_vertices(posed)
+    linked.atlas.shape[0].value = 3.0  # the former linked copy moves alone
+    assert _parity(linked) <= TOL
+    np.testing.assert_array_equal(api.evaluated_vertices(posed), before)
     posed.atlas.skeleton[0].value = -1.2
     posed.atlas.shape[1].value = 2.0
     posed.pose.bones[3].rotation_euler.x += 0.4
@@ -89,7 +100,7 @@ def test_a_migrated_file_saves_and_reopens_without_migrating_again(legacy_file, 
     caplog.set_level("INFO", logger="atlas")
     bpy.ops.wm.open_mainfile(filepath=str(out))
     assert not [r for r in caplog.records if "migrated" in r.getMessage()]
-    for name in ("Posed", "Animated"):
+    for name in ("Posed", "Animated", "Linked"):
         rig = bpy.data.objects[name]
         assert rig.atlas.rig_version == ident.RIG_VERSION
         assert _parity(rig) <= TOL
