@@ -243,27 +243,30 @@ class CorrectiveState:
         self._memo: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._memo_bytes = 0
         self.memo_hits = 0
-        self.features = np.zeros((net.feature_joints.size, 6))
         self._starts = np.concatenate([[0], np.cumsum([g.w2.shape[0] for g in net.groups])]).astype(np.int64)
+        self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the rest pose (features zero; hidden units at their bias activation). The memo is
+        kept: it is a pure function of the features."""
+        net = self.net
+        self.features = np.zeros((net.feature_joints.size, 6))
         self.hidden_flat = np.zeros(int(self._starts[-1]))
         self.hidden = [self.hidden_flat[self._starts[g] : self._starts[g + 1]] for g in range(len(net.groups))]
         for g, grp in enumerate(net.groups):
             if grp.b1.any():
                 self.hidden[g][:] = np.maximum(grp.b1, 0.0)
-        self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
         self.last_groups_recomputed = 0
         self.last_changed = False
         self._rebuild()
 
     def _rebuild(self) -> None:
-        self.delta[:] = 0.0
+        self.delta = np.zeros((self.net.num_vertices, 3), dtype=np.float64)
         for g, grp in enumerate(self.net.groups):
             h = self.hidden[g]
             if h.any():
                 self.delta[grp.vertices] += (h.astype(np.float32) @ grp.w2).reshape(-1, 3)
-
-    def reset(self) -> None:
-        self.__init__(self.net)
 
     def update(
         self,
@@ -278,7 +281,12 @@ class CorrectiveState:
         joint counts as changed only if one of its features moved by more than ``tolerance``
         (0 = any change). Returns True when ``delta`` changed."""
         net = self.net
-        feats = net.features(pose) if rotations is None else net.features_from_rotations(rotations)
+        if rotations is not None:
+            feats = net.features_from_rotations(rotations)
+        elif pose is not None:
+            feats = net.features(pose)
+        else:
+            raise ValueError("CorrectiveState.update needs a pose or rotations")
         if epsilon > 0.0:
             feats[np.abs(feats) <= epsilon] = 0.0
         if tolerance > 0.0:
