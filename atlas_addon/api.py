@@ -34,9 +34,10 @@ from .core.fitting import FitSettings
 from .core.kinds import CorrectiveTarget, Role
 from .core.measure import Measurements, measure
 from .core.sequence import ParamsSequence
-from .drivers import duplicates
+from .drivers import identity
 from .drivers.correctives import bake, evaluator
 from .drivers.correctives import sink as corrective_sink
+from .export import exporter
 from .fit import job as fit_job
 from .rig import builder, repair
 from .rig import hands as rig_hands
@@ -54,6 +55,7 @@ __all__ = [
     "create_human",
     "evaluated_joint_matrices",
     "evaluated_vertices",
+    "export_character",
     "find_characters",
     "fit_image",
     "get_params",
@@ -62,6 +64,7 @@ __all__ = [
     "import_bvh",
     "iter_fit_image",
     "key_hand_pose",
+    "keyframe_params",
     "load_params_sequence",
     "lod",
     "lod_names",
@@ -123,12 +126,13 @@ def _resolve(model) -> tuple[Model, str]:
 
 
 def _rig(obj):
-    """The character of ``obj``. A linked duplicate (Alt+D) is made a character of its own first
-    (the UI does it from a timer; scripts get it here, before anything reads or writes it)."""
+    """The character of ``obj``, made whole first: a character saved by an older add-on is migrated,
+    a linked duplicate (Alt+D) becomes a character of its own, a copy (Shift+D) gets its own identity
+    stage (the UI does it from a timer; scripts get it here, before anything reads or writes it)."""
     rig = character.rig_of(obj)
     if rig is None:
         raise AtlasError(f"'{getattr(obj, 'name', obj)}' is not an ATLAS character")
-    duplicates.make_independent(rig)
+    identity.ensure_character(rig)
     return rig
 
 
@@ -221,6 +225,13 @@ def reset_params(
     """Zero parameter groups (shape, expression, skeleton, attributes, pose, transform); ``subgroup``
     limits expression/attributes to one UI group. Unknown groups raise :class:`ParamsError`."""
     character.reset_params(_rig(armature), groups, subgroup)
+
+
+def keyframe_params(armature, frame: float, identity: bool = False) -> int:
+    """Keyframe the character's current parameters at ``frame``: every joint rotation, the object's
+    location and rotation and the expressions (and with ``identity`` the shape, skeleton latents and
+    attributes). Returns the number of keyframes written."""
+    return character.keyframe_params(_rig(armature), frame, identity)
 
 
 def evaluated_vertices(armature, depsgraph=None, world: bool = True) -> np.ndarray:
@@ -340,6 +351,32 @@ def clear_baked_correctives(armature) -> int:
     return bake.clear_baked(_rig(armature))
 
 
+# ------------------------------------------------------------------ export
+def export_character(
+    armature,
+    path,
+    format: str = "FBX",
+    preset: str | None = None,
+    context=None,
+    verbose: bool = False,
+    **options,
+) -> exporter.ExportResult:
+    """Write the character for an animation pipeline (docs/export.md).
+
+    format : 'FBX', 'GLTF' (.glb / .gltf) or 'USD' (.usdc / .usda / .usd)
+    preset : 'UNITY', 'UNREAL' (FBX), 'WEB' (glTF), 'USD'; None = the format's default
+    path : a file, or a folder (the preset names the file ``{character}{suffix}.{ext}``)
+    options : ``animation`` (bool), ``frame_start``/``frame_end``/``frame_step``, ``correctives``
+        ('AUTO' = as the character shows them, 'ON', 'OFF'), ``exact``, ``expressions``,
+        ``shape_targets``, ``usd_points``, ``threshold``
+
+    The character is never modified. Raises ``ExportError`` (an ``AtlasError``) for bad settings or
+    an unwritable path, ``AtlasModelError`` when the character's model cannot be loaded."""
+    return exporter.export_character(
+        context or bpy.context, _rig(armature), path, format, preset, verbose=verbose, **options
+    )
+
+
 # ------------------------------------------------------------------ animation in (docs/animation.md)
 def import_bvh(
     armature,
@@ -430,11 +467,13 @@ def repair_character(armature) -> list[str]:
 
 
 def remove_character(armature) -> int:
-    """Delete a character: its armature, body, corrective helper and their data (other objects
-    parented to it are kept). Returns the number of datablocks removed."""
+    """Delete a character: its armature, body, identity stage, corrective helper and their data
+    (other objects parented to it are kept). Returns the number of datablocks removed."""
     rig = _rig(armature)
-    objs = [rig, *[c for c in rig.children if c.atlas.role in (Role.BODY, Role.HELPER)]]
-    data = [o.data for o in objs if o.data is not None]
+    objs = [rig, *[c for c in rig.children if c.atlas.role in (Role.BODY, Role.HELPER, Role.STAGE)]]
+    data = list(
+        {o.data.session_uid: o.data for o in objs if o.data is not None}.values()
+    )  # the stage shares the body's
     n = 0
     for o in objs:
         bpy.data.objects.remove(o)
@@ -447,8 +486,8 @@ def remove_character(armature) -> int:
 
 
 def remove_orphans() -> int:
-    """Remove what deleted characters left behind (hidden corrective helpers, their meshes, unused
-    body meshes). The UI does it after deletions and every file load does it; scripts call this."""
+    """Remove what deleted characters left behind (hidden corrective helpers and identity stages, their
+    meshes, unused body meshes). The UI does it after deletions and every file load does it; scripts call this."""
     return corrective_sink.remove_orphans()
 
 

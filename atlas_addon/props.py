@@ -4,8 +4,9 @@ Parameters are collections of float items (Blender vector properties stop at 32 
 per shape component / expression / skeleton latent / skeletal attribute, named after it, so driver
 paths are ``atlas.shape[i].value`` etc. (:data:`atlas_addon.core.driverplan.PARAM_PATHS`). Hard
 ranges equal the shape-key slider ranges so a driven key is never clamped; nothing is clamped to
-0..1. Editing a value tags the armature so its drivers (and the body's shape-key drivers)
-re-evaluate; bulk writes (``api.set_params``) tag once.
+0..1. Editing a value applies that group of the identity at once (the Key's parameter mirror or the
+pose-bone channels, :func:`atlas_addon.character.apply_identity`); bulk writes (``api.set_params``)
+apply everything once. Animated parameters are applied by :mod:`atlas_addon.drivers.identity`.
 
 Creation settings of the Create panel live on the scene (``Scene.atlas``), never on the WindowManager.
 """
@@ -23,7 +24,10 @@ from bpy.props import (
 
 from . import character
 from .core import caches, ranges
-from .core.kinds import CorrectiveTarget, Role
+from .core import export_plan as _ep
+from .core.identity import RIG_VERSION
+from .core.kinds import CorrectiveTarget, ParamGroup, Role
+from .drivers import identity
 from .drivers.correctives import evaluator
 from .log import get_logger, log_once
 from .rig import hands as hand_pose
@@ -31,10 +35,13 @@ from .rig import hands as hand_pose
 _log = get_logger(__name__)
 
 
-def _tag_owner(self, context):
-    owner = self.id_data
-    if owner is not None:
-        owner.update_tag()
+def _applier(group: ParamGroup):
+    """Update callback of a parameter slider: apply its group of the identity (never raises)."""
+
+    def update(self, context):
+        identity.on_parameter_edit(self.id_data, group)
+
+    return update
 
 
 class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
@@ -48,7 +55,7 @@ class ATLAS_PG_shape_value(bpy.types.PropertyGroup):
         soft_max=ranges.SHAPE_SOFT_RANGE[1],
         precision=3,
         step=10,
-        update=_tag_owner,
+        update=_applier(ParamGroup.SHAPE),
     )
 
 
@@ -63,7 +70,7 @@ class ATLAS_PG_expression_value(bpy.types.PropertyGroup):
         soft_max=ranges.EXPRESSION_RANGE[1],
         precision=3,
         step=5,
-        update=_tag_owner,
+        update=_applier(ParamGroup.EXPRESSION),
     )
 
 
@@ -78,7 +85,7 @@ class ATLAS_PG_latent_value(bpy.types.PropertyGroup):
         soft_max=ranges.LATENT_SOFT_RANGE[1],
         precision=3,
         step=10,
-        update=_tag_owner,
+        update=_applier(ParamGroup.SKELETON),
     )
 
 
@@ -94,7 +101,7 @@ class ATLAS_PG_attribute_value(bpy.types.PropertyGroup):
         soft_max=ranges.ATTRIBUTE_SOFT_RANGE[1],
         precision=3,
         step=1,
-        update=_tag_owner,
+        update=_applier(ParamGroup.ATTRIBUTES),
     )
     group: StringProperty(name="Group", description="Body region of the attribute")
     kind: StringProperty(name="Kind", description="'length' or 'scale'")
@@ -178,6 +185,7 @@ ROLE_ITEMS = [
     (Role.RIG, "Rig", "The armature of an ATLAS character (holds its parameters)"),
     (Role.BODY, "Body", "The body mesh of an ATLAS character"),
     (Role.HELPER, "Helper", "Hidden mesh holding an ATLAS character's live corrective offsets"),
+    (Role.STAGE, "Identity Stage", "Hidden object sharing an ATLAS body's mesh: blends its shape keys"),
 ]
 
 
@@ -266,6 +274,19 @@ class ATLAS_PG_character(bpy.types.PropertyGroup):
         ],
         description="Where the live pose correctives are written",
     )
+    identity_stage: PointerProperty(
+        type=bpy.types.Object,
+        name="Identity Stage",
+        description="Hidden object sharing the body's mesh: its shape keys are blended there, once per "
+        "identity change, and the body reads the result (Geometry Nodes)",
+    )
+    rig_version: IntProperty(
+        name="Rig Version",
+        default=1,
+        min=1,
+        description=f"Layout of the character's rig ({RIG_VERSION} = this add-on's; older characters are "
+        "migrated when their file is loaded)",
+    )
     corrective_helper: PointerProperty(
         type=bpy.types.Object,
         name="Corrective Helper",
@@ -350,6 +371,64 @@ def _on_scene_model_path(self, context):
     clear_preset_cache()
 
 
+_EXPORT_PRESET_ITEMS: dict[str, list] = {}
+
+
+def export_preset_items(self, context):
+    """Export presets that apply to ``self.format`` (the format's default first)."""
+    fmt = getattr(self, "format", "FBX")
+    items = _EXPORT_PRESET_ITEMS.get(fmt)
+    if items is None:
+        names = [n for n, p in _ep.PRESETS.items() if fmt in p.formats]
+        names.sort(key=lambda n: n != _ep.default_preset(fmt))
+        items = [(n, _ep.PRESETS[n].label, _ep.PRESETS[n].description) for n in names]
+        _EXPORT_PRESET_ITEMS[fmt] = items  # keep references alive (Blender requires it for dynamic enums)
+    return items
+
+
+EXPORT_FORMAT_ITEMS = [
+    ("FBX", "FBX", "Autodesk FBX (.fbx): Unity, Unreal, Maya, MotionBuilder"),
+    ("GLTF", "glTF", "glTF 2.0 binary (.glb): web viewers, Godot, Babylon, three.js"),
+    ("USD", "USD", "Universal Scene Description (.usdc): render and DCC pipelines"),
+]
+EXPORT_CORRECTIVE_ITEMS = [
+    ("AUTO", "As Shown", "Pose correctives as the character shows them (its live switch)"),
+    ("ON", "On", "Always include the pose correctives"),
+    ("OFF", "Off", "Plain skinning, no pose correctives"),
+]
+
+
+class ATLAS_PG_export(bpy.types.PropertyGroup):
+    """Export settings of the N-panel (per scene; the operator has the same properties)."""
+
+    format: EnumProperty(name="Format", items=EXPORT_FORMAT_ITEMS, default="FBX")
+    preset: EnumProperty(name="Preset", items=export_preset_items, description="Target pipeline")
+    animation: BoolProperty(
+        name="Animation", default=False, description="Export a frame range (else the current frame)"
+    )
+    use_scene_range: BoolProperty(name="Scene Range", default=True, description="Use the scene's frame range")
+    frame_start: IntProperty(name="Start", default=1)
+    frame_end: IntProperty(name="End", default=250)
+    frame_step: IntProperty(name="Step", default=1, min=1)
+    correctives: EnumProperty(name="Pose Correctives", items=EXPORT_CORRECTIVE_ITEMS, default="AUTO")
+    exact: BoolProperty(
+        name="Exact Skinning",
+        default=True,
+        description="Fold the skinning difference into the corrective targets so every exported frame "
+        "equals the character (off: plain skinning of the shaped bind mesh)",
+    )
+    expressions: BoolProperty(name="Expressions", default=True, description="Expressions as named morph targets")
+    shape_targets: BoolProperty(
+        name="Shape Targets", default=False, description="Also the surface shape components as morph targets"
+    )
+    usd_points: BoolProperty(
+        name="Points Cache",
+        default=False,
+        description="USD: time-sampled mesh points (an exact geometry cache) instead of a skeleton",
+    )
+    last_path: StringProperty(name="Last Export", subtype="FILE_PATH", description="File of the last export")
+
+
 class ATLAS_PG_scene(bpy.types.PropertyGroup):
     model_path: StringProperty(
         name="Model File",
@@ -360,6 +439,8 @@ class ATLAS_PG_scene(bpy.types.PropertyGroup):
     preset: EnumProperty(name="Preset", items=_preset_items, description="Identity of new characters")
     use_random: BoolProperty(name="Random", default=False, description="Draw a random identity from the model prior")
     seed: IntProperty(name="Seed", default=0, min=0, description="Random seed")
+    export: PointerProperty(type=ATLAS_PG_export, name="Export", description="Export settings")
+
     lod: EnumProperty(name="Detail", items=_lod_items, description="Level of detail of new characters' body mesh")
     hand_amount: FloatProperty(
         name="Amount",
@@ -384,5 +465,6 @@ PROPERTY_CLASSES = (
     ATLAS_PG_fit_settings,  # before the groups that point to them
     ATLAS_PG_fit_result,
     ATLAS_PG_character,
+    ATLAS_PG_export,
     ATLAS_PG_scene,
 )

@@ -44,7 +44,7 @@ class _Layout:
 
     def __getattr__(self, name):
         def call(*a, **k):
-            return _Layout()
+            return _Layout()  # sub-layouts (row, grid_flow, ...) and operator properties alike
 
         return call
 
@@ -212,4 +212,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from atlas_addon.bpy_exit import run_and_exit  # bpy 4.2/4.5 cannot exit normally
+
+    run_and_exit(main)

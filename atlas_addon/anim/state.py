@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import character
 from ..bridge import armature_io
 
 __all__ = ["MAX_FRAME", "RigState", "check_frame_range"]
@@ -86,3 +87,4 @@ class RigState:
         s = self.scene
         s.frame_start, s.frame_end, s.render.fps, s.render.fps_base = self.scene_values
         rig.update_tag()
+        character.apply_identity(rig)  # the restored identity reaches the Key's mirror and the bones now

@@ -17,6 +17,7 @@ incrementally: a group is recomputed only when one of its input joints changed.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -228,25 +229,40 @@ class CorrectiveState:
 
     ``update(pose)`` recomputes only groups whose input joints changed and patches the running
     offsets with ``P_g^T (h_new - h_old)``. When every hidden unit is zero the offsets are reset
-    to exact zeros, so the rest pose always gives exactly zero correctives.
+    to exact zeros, so the rest pose always gives exactly zero correctives. The hidden activations
+    are one flat array (``hidden_flat``); ``hidden[g]`` are views of it, so the batched path (most
+    groups changed: playback) compares and replaces them in one operation.
     """
+
+    #: bytes of full evaluations remembered per state (~190 poses of the default body, 8 s at 24 fps):
+    #: playback that loops over the same frames evaluates each pose once
+    MEMO_BYTES = 32 << 20
 
     def __init__(self, net: CorrectiveNetwork):
         self.net = net
+        self._memo: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._memo_bytes = 0
+        self.memo_hits = 0
+        self._starts = np.concatenate([[0], np.cumsum([g.w2.shape[0] for g in net.groups])]).astype(np.int64)
         self.delta = np.zeros((net.num_vertices, 3), dtype=np.float64)
         self.reset()
 
     def reset(self) -> None:
-        """Back to the rest pose (features zero; hidden units at their bias activation)."""
+        """Back to the rest pose (features zero; hidden units at their bias activation). The memo is
+        kept: it is a pure function of the features."""
         net = self.net
         self.features = np.zeros((net.feature_joints.size, 6))
-        self.hidden = [np.maximum(g.b1, 0.0) if g.b1.any() else np.zeros(g.b1.size) for g in net.groups]
+        self.hidden_flat = np.zeros(int(self._starts[-1]))
+        self.hidden = [self.hidden_flat[self._starts[g] : self._starts[g + 1]] for g in range(len(net.groups))]
+        for g, grp in enumerate(net.groups):
+            if grp.b1.any():
+                self.hidden[g][:] = np.maximum(grp.b1, 0.0)
         self.last_groups_recomputed = 0
         self.last_changed = False
         self._rebuild()
 
     def _rebuild(self) -> None:
-        self.delta[:] = 0.0
+        self.delta = np.zeros((self.net.num_vertices, 3), dtype=np.float64)
         for g, grp in enumerate(self.net.groups):
             h = self.hidden[g]
             if h.any():
@@ -282,18 +298,12 @@ class CorrectiveState:
         if changed_inputs.size == 0:
             return False
         self.features[changed_inputs] = feats[changed_inputs]
-        groups = sorted({g for i in changed_inputs for g in net.groups_of_input[int(i)]})
-        if len(groups) > max(8, len(net.groups) // 4):  # most groups touched: one batched pass is faster
-            h_all = net.hidden_all(self.features)
-            starts = np.cumsum([0] + [grp.w2.shape[0] for grp in net.groups])
-            new_hidden = [h_all[starts[g] : starts[g + 1]] for g in range(len(net.groups))]
-            changed = any(not np.array_equal(a, b) for a, b in zip(new_hidden, self.hidden))
-            self.last_groups_recomputed = len(groups)
-            if changed:
-                self.hidden = new_hidden
-                self.delta = net.offsets_from_hidden(h_all) if h_all.any() else np.zeros_like(self.delta)
-            self.last_changed = changed
-            return changed
+        # many joints moved (playback): skip the group bookkeeping, one batched pass
+        many = changed_inputs.size > len(net.groups_of_input) // 4
+        groups = [] if many else sorted({g for i in changed_inputs for g in net.groups_of_input[int(i)]})
+        if many or len(groups) > max(8, len(net.groups) // 4):  # most groups touched: batched is faster
+            self.last_groups_recomputed = len(net.groups) if many else len(groups)
+            return self._full(self.features)
         any_delta = False
         for g in groups:
             h_new = net.group_hidden(g, self.features)
@@ -304,9 +314,45 @@ class CorrectiveState:
                 continue
             grp = net.groups[g]
             self.delta[grp.vertices] += (diff.astype(np.float32) @ grp.w2).reshape(-1, 3)
-            self.hidden[g] = h_new
+            h_old[:] = h_new
             any_delta = True
-        if any_delta and not any(h.any() for h in self.hidden):
+        if any_delta and not self.hidden_flat.any():
             self.delta[:] = 0.0
         self.last_changed = any_delta
         return any_delta
+
+    def _full(self, feats: np.ndarray) -> bool:
+        """Every group from ``feats`` in one batched pass, remembered by the exact features (a pure
+        function of them: a pose seen before, e.g. a looping playback, costs a lookup)."""
+        key = feats.tobytes()
+        hit = self._memo.get(key)
+        if hit is not None:
+            self._memo.move_to_end(key)
+            self.memo_hits += 1
+            h_all, delta32 = hit
+        else:
+            h_all = self.net.hidden_all(feats)
+            delta = self.net.offsets_from_hidden(h_all) if h_all.any() else np.zeros_like(self.delta)
+            delta32 = delta.astype(np.float32)
+            self._remember(key, h_all, delta32)
+        changed = not np.array_equal(h_all, self.hidden_flat)
+        if changed:
+            self.hidden_flat[:] = h_all
+            self.delta = delta32.astype(np.float64) if hit is not None else delta
+        self.last_changed = changed
+        return changed
+
+    def clear_memo(self) -> None:
+        """Forget the remembered full evaluations (memory; benchmarks of first passes)."""
+        self._memo.clear()
+        self._memo_bytes = 0
+
+    def _remember(self, key: bytes, h_all: np.ndarray, delta32: np.ndarray) -> None:
+        size = len(key) + h_all.nbytes + delta32.nbytes
+        if size > self.MEMO_BYTES:
+            return
+        self._memo[key] = (h_all, delta32)
+        self._memo_bytes += size
+        while self._memo_bytes > self.MEMO_BYTES:
+            old_key, (h, d) = self._memo.popitem(last=False)
+            self._memo_bytes -= len(old_key) + h.nbytes + d.nbytes

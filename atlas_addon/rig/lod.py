@@ -4,10 +4,10 @@ The body object stays (its modifiers, material slots, parenting, role and name);
 is replaced by one built from :func:`atlas_addon.core.lod.lod_mesh`: polygons and UVs, vertex
 groups (blended skin weights, ≤ 8 per vertex), the same shape keys (Basis, every surface component,
 every expression and the corrective key, all mapped through the LOD's barycentric map) and the
-same drivers (re-applied from the driver plan: the bones' level-1 attribute drivers are hosted on
-the body's Key datablock, so they move to the new Key). The live-corrective evaluator maps the
-offsets onto the LOD (``drivers.correctives.evaluator``), and exporters see the LOD mesh as the
-body. The old mesh datablock is removed when nothing else uses it.
+same drivers with the Key's parameter mirror (re-applied from the driver plan onto the new Key);
+the identity stage shares the new mesh. The live-corrective evaluator maps the offsets onto the
+LOD (``drivers.correctives.evaluator``), and exporters see the LOD mesh as the body. The old mesh
+datablock is removed when nothing else uses it.
 
 A failed switch leaves the character as it was (the new mesh is built completely before the swap).
 """
@@ -23,6 +23,7 @@ from ..core import lod as core_lod
 from ..core import rigplan as rp
 from ..core.errors import AtlasError
 from ..drivers import native as drivers_native
+from ..drivers import stage as identity_stage
 from ..drivers.correctives import evaluator
 from ..log import get_logger
 
@@ -72,10 +73,12 @@ def set_lod(rig, name: str | None) -> str:
         mesh_io.set_vertex_groups(body, list(model.joint_names), lod.skin)
         plan = rp.plan_mesh(model, body.name)
         mesh_io.add_shape_keys(body, plan.shape_keys, lambda spec: _shape_key_coordinates(model, lod, spec))
-        # every driver again, now on the new Key (the bones' attribute drivers read it too)
+        # every driver again, now on the new Key, with its parameter mirror; the stage shares the new mesh
         drivers_native.install(rig, model, new.shape_keys)
+        identity_stage.ensure(rig)
     except Exception:
         body.data = old
+        identity_stage.ensure(rig)
         bpy.data.meshes.remove(new)
         raise
     character.apply_corrective_flag(rig)

@@ -7,6 +7,7 @@ def menu_import(self, context):
 
 
 def menu_export(self, context):
+    self.layout.operator("atlas.export_character", text="ATLAS Character (.fbx/.glb/.usd)")
     self.layout.operator("atlas.save_params_sequence", text="ATLAS Parameter Sequence (.npz/.json)")
 
 

@@ -47,18 +47,19 @@ def _default_path_or_skip():
     return str(path)
 
 
+@pytest.fixture(scope="session")
+def default_body_path():
+    """Path of the default body alone, for properties only it has (fingers, hand basis, LODs) and
+    for module-scoped fixtures (skipped / failed loudly when missing, as above)."""
+    return _default_path_or_skip()
+
+
 @pytest.fixture(params=["test_model", "default_body"])
 def model_path(request, test_model_path):
     """Path of each model the Blender layer is checked on."""
     if request.param == "default_body":
         return _default_path_or_skip()
     return test_model_path
-
-
-@pytest.fixture
-def default_body_path():
-    """Path of the default body alone, for properties only it has (fingers, hand basis, LODs)."""
-    return _default_path_or_skip()
 
 
 @pytest.fixture

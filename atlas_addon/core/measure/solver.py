@@ -195,7 +195,7 @@ _RANGES = caches.model_cache("measurement_ranges", "each measurement's prior ran
 
 
 def _validate_targets(measurer: Measurer, targets: dict[str, float]) -> dict[str, float]:
-    out = {}
+    out: dict[str, float] = {}
     for name, value in targets.items():
         if name not in defs.MEASUREMENT_NAMES:
             raise ParamsError(f"unknown measurement {name!r} (known: {', '.join(defs.MEASUREMENT_NAMES)})")
