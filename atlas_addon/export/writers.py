@@ -31,7 +31,7 @@ def write(context, copy, path: Path, settings: ep.ExportSettings) -> None:
     """Write ``copy`` to ``path`` with the format's exporter; raises :class:`ExportError` on failure."""
     module, name = _OPERATORS[settings.format]
     op = getattr(getattr(bpy.ops, module), name)
-    kwargs = settings.exporter_kwargs(path.suffix.lower())
+    kwargs = _supported(op, settings.format, settings.exporter_kwargs(path.suffix.lower()))
     scene = copy.scene
     scene.frame_set(scene.frame_start)
     view_layer = copy.view_layer
@@ -50,6 +50,23 @@ def write(context, copy, path: Path, settings: ep.ExportSettings) -> None:
             raise ep.ExportError(f"Blender's {settings.format} exporter failed: {exc}") from None
     if "FINISHED" not in result:
         raise ep.ExportError(f"Blender's {settings.format} exporter did not finish ({', '.join(result)})")
+
+
+def _supported(op, fmt: str, kwargs: dict) -> dict:
+    """The preset's options this Blender's exporter knows. Presets name every option that matters on
+    the newest Blender; older exporters lack some (Blender 4.2's USD exporter has no ``export_points``,
+    ``convert_scene_units``, ...). Those are dropped with a log line: the file is then what that
+    exporter writes by default for them, which the tests check on every supported version."""
+    known = {p.identifier for p in op.get_rna_type().properties}
+    dropped = sorted(k for k in kwargs if k not in known)
+    if dropped:
+        log.info(
+            "Blender %s's %s exporter has no option(s) %s: left at its defaults",
+            bpy.app.version_string,
+            fmt,
+            ", ".join(dropped),
+        )
+    return {k: v for k, v in kwargs.items() if k in known}
 
 
 def postprocess_usd(path: Path, plan: ep.ExportPlan) -> list[str]:
