@@ -138,10 +138,12 @@ def _sha256(path: Path) -> str:
 
 
 def _write_json(path: Path, data) -> None:
-    """Atomic: a reader (or a resumed run) never sees half a file."""
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    """Atomic (``core.atomic.replacing``): a reader, a resumed run or another shard worker writing
+    the same file never sees half a file."""
+    from atlas_addon.core.atomic import replacing
+
+    with replacing(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
 
 
 def check_output(out: Path) -> None:

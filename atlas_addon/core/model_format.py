@@ -40,6 +40,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from . import archive
+from .atomic import replacing
 from .errors import (
     DTypeMismatchError,
     FileReadError,
@@ -1068,16 +1069,16 @@ def write_npz(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str, A
     validate(out, meta)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    comp = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-    with zipfile.ZipFile(tmp, "w", compression=comp) as zf:
-        for key in sorted(out):
-            buf = io.BytesIO()
-            arr = out[key]
-            arr = arr if arr.ndim == 0 else np.ascontiguousarray(arr)
-            np.lib.format.write_array(buf, arr, allow_pickle=False)
-            info = zipfile.ZipInfo(key + ".npy", date_time=(2020, 1, 1, 0, 0, 0))
-            info.compress_type = comp
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, buf.getvalue())
-    tmp.replace(path)
+    with replacing(path) as tmp:
+        comp = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+        with zipfile.ZipFile(tmp, "w", compression=comp) as zf:
+            for key in sorted(out):
+                buf = io.BytesIO()
+                arr = out[key]
+                arr = arr if arr.ndim == 0 else np.ascontiguousarray(arr)
+                np.lib.format.write_array(buf, arr, allow_pickle=False)
+                info = zipfile.ZipInfo(key + ".npy", date_time=(2020, 1, 1, 0, 0, 0))
+                info.compress_type = comp
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())
+

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from . import archive
+from .atomic import replacing
 from . import model_format as fmt
 from .errors import ModelFormatError, SequenceFormatError, SequenceModelMismatchError
 from .params import Params
@@ -229,27 +230,26 @@ class ParamsSequence:
         suffix = path.suffix.lower()
         if suffix not in (".npz", ".json"):
             raise SequenceFormatError("<file>", f"unknown sequence file type {path.suffix!r} (use .npz or .json)")
-        tmp = path.with_name(path.name + ".part")
-        if suffix == ".json":
-            head = self._header()
-            parts = [json.dumps(head, indent=1)[:-2], ',\n "fields": {']
-            items = []
-            for name in FIELDS:
-                if name in self.fields:
-                    items.append(f'\n  "{name}": {float32_text(self.fields[name])}')
-            parts.append(",".join(items) + "\n }\n}\n")
-            tmp.write_text("".join(parts), encoding="utf-8")
-        else:
-            with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-                members = {"metadata": np.array(json.dumps(self._header(), sort_keys=True))}
-                members.update({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in self.fields.items()})
-                for key in sorted(members):
-                    buf = io.BytesIO()
-                    np.save(buf, members[key], allow_pickle=False)
-                    info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                    info.compress_type = zipfile.ZIP_DEFLATED
-                    zf.writestr(info, buf.getvalue())
-        os.replace(tmp, path)
+        with replacing(path) as tmp:
+            if suffix == ".json":
+                head = self._header()
+                parts = [json.dumps(head, indent=1)[:-2], ',\n "fields": {']
+                items = []
+                for name in FIELDS:
+                    if name in self.fields:
+                        items.append(f'\n  "{name}": {float32_text(self.fields[name])}')
+                parts.append(",".join(items) + "\n }\n}\n")
+                tmp.write_text("".join(parts), encoding="utf-8")
+            else:
+                with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+                    members = {"metadata": np.array(json.dumps(self._header(), sort_keys=True))}
+                    members.update({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in self.fields.items()})
+                    for key in sorted(members):
+                        buf = io.BytesIO()
+                        np.save(buf, members[key], allow_pickle=False)
+                        info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                        info.compress_type = zipfile.ZIP_DEFLATED
+                        zf.writestr(info, buf.getvalue())
         return path
 
     @classmethod
