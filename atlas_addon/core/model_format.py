@@ -1081,4 +1081,3 @@ def write_npz(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str, A
                 info.compress_type = comp
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, buf.getvalue())
-

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from . import archive
-from .atomic import replacing
 from . import model_format as fmt
+from .atomic import replacing
 from .errors import ModelFormatError, SequenceFormatError, SequenceModelMismatchError
 from .params import Params
 from .rigplan import rig_fingerprint

@@ -22,7 +22,7 @@ def test_concurrent_writers_of_one_path_never_collide(tmp_path: Path):
             for _ in range(50):
                 with replacing(target) as tmp:
                     tmp.write_text(f"{i}\n")
-        except BaseException as exc:  # collected for the assertion below
+        except Exception as exc:  # noqa: BLE001 - any failure of a writer thread is collected for the assertion
             errors.append(exc)
 
     threads = [threading.Thread(target=writer, args=(i,)) for i in range(8)]
