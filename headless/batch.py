@@ -447,8 +447,9 @@ def run_shard(args, settings: Settings, items: list[Item], out: Path) -> tuple[l
         progress(f"item {item.id} ({n + 1}/{len(items)}) {rec['status']} in {time.perf_counter() - t:.2f} s")
     if skipped:
         progress(f"resumed: {skipped} finished items skipped")
-    import resource
+    from headless.environment import peak_rss_mb
 
+    peak = peak_rss_mb()
     info = {
         "shard": f"{args.shard[0]}/{args.shard[1]}",
         "items": len(items),
@@ -456,7 +457,7 @@ def run_shard(args, settings: Settings, items: list[Item], out: Path) -> tuple[l
         "skipped": skipped,
         "failed": failed,
         "seconds": round(time.perf_counter() - t0, 3),
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+        "peak_rss_mb": None if peak is None else round(peak, 1),
         "host": platform.node(),
         "pid": os.getpid(),
     }
@@ -619,7 +620,7 @@ def main(argv: list[str] | None = None) -> int:
         _write_json(out / f"manifest.shard-{args.shard[0]}-of-{args.shard[1]}.json", doc)
     progress(
         f"done: {info['ran']} run, {info['skipped']} skipped, {info['failed']} failed in {info['seconds']:.1f} s "
-        f"(peak RSS {info['peak_rss_mb']:.0f} MB)"
+        + ("" if info["peak_rss_mb"] is None else f"(peak RSS {info['peak_rss_mb']:.0f} MB)")
     )
     return 1 if doc["summary"]["failed"] else 0
 

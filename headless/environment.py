@@ -34,3 +34,14 @@ def require(*modules: str, script: str) -> None:
         lines.append(f"[atlas] or inside Blender: blender --background --factory-startup --python {rel} -- {args}")
     print("\n".join(lines), file=sys.stderr, flush=True)
     raise SystemExit(2)
+
+
+def peak_rss_mb() -> float | None:
+    """This process's peak resident memory in MB, or None where the platform does not say (Windows has
+    no ``resource`` module; a job run inside Blender there still works, it just does not print it)."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024.0 * 1024.0) if sys.platform == "darwin" else peak / 1024.0  # bytes on macOS, KiB on Linux

@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     from atlas_addon.core.fitting import focal_mm_to_px
     from atlas_addon.core.fitting.overlay import draw_overlay
     from atlas_addon.fit import images
+    from headless.environment import peak_rss_mb
 
     atlas_addon.register()
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -110,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         images.write_png(out_dir / "overlay.png", over)
         api.use_fit_camera(rig, bpy.context.scene)
         bpy.ops.wm.save_as_mainfile(filepath=str(out_dir / "fit.blend"), compress=True)
-        progress(f"total {time.perf_counter() - t0:.1f} s")
+        peak = peak_rss_mb()
+        progress(f"total {time.perf_counter() - t0:.1f} s" + ("" if peak is None else f" (peak RSS {peak:.0f} MB)"))
     except AtlasError as exc:
         progress(f"error: {exc}")
         return 2

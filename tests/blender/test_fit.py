@@ -284,18 +284,11 @@ def test_headless_fit_of_a_huge_photo(small_scene, test_model_path, tmp_path):
     kp = tmp_path / "huge_kp.json"
     kp.write_text(json.dumps({"format": "coco17", "keypoints": t.reshape(-1).tolist()}))
     out = tmp_path / "out"
-    wrapper = (
-        "import resource, runpy, sys\n"
-        "sys.argv = sys.argv[1:]\n"
-        "try:\n    runpy.run_path(sys.argv[0], run_name='__main__')\n"
-        "except SystemExit as e:\n    code = e.code\n"
-        "print('PEAK_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)\n"
-        "sys.exit(code)\n"
-    )
     args = [str(photo), "--out", str(out), "--mask", str(mask), "--keypoints", str(kp), "--model", test_model_path]
     args += ["--focal-px", str(small_scene.camera.focal_px * k)]
+    # The job ends in os._exit (atlas_addon/bpy_exit.py), so it prints its own peak RSS.
     proc = subprocess.run(
-        [sys.executable, "-c", wrapper, str(ROOT / "headless" / "fit_image.py"), *args],
+        [sys.executable, str(ROOT / "headless" / "fit_image.py"), *args],
         capture_output=True,
         text=True,
         timeout=600,
@@ -303,7 +296,7 @@ def test_headless_fit_of_a_huge_photo(small_scene, test_model_path, tmp_path):
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert f"fitted at 1024×1024 px (the photo is {N}×{N} px)" in proc.stdout
-    peak = int(proc.stdout.rsplit("PEAK_MB", 1)[1].split()[0])
+    peak = float(proc.stdout.rsplit("(peak RSS ", 1)[1].split()[0])
     assert peak < 1500, peak  # the RAM goal; ~0.97 GB measured (was ~2.8 GB)
     doc = json.loads((out / "fit.json").read_text())
     assert (doc["camera"]["width"], doc["camera"]["height"]) == (N, N) and doc["mask_iou"] > 0.85
