@@ -136,6 +136,22 @@ def _rig(obj):
     return rig
 
 
+#: seeds are stored on the character (``Object.atlas.seed``, a Blender int: signed 32 bit)
+MAX_SEED = 2**31 - 1
+
+
+def _seed(seed) -> int | None:
+    """``seed`` checked before anything is built or changed (a seed >= 2**31 failed only when stored,
+    after the character was built; a negative one inside numpy)."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ParamsError(f"seed must be an integer, not {type(seed).__name__}", field="seed")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise ParamsError(f"seed must be 0..{MAX_SEED}, not {int(seed)}", field="seed")
+    return int(seed)
+
+
 def create_human(
     context_or_scene=None,
     preset: str | None = None,
@@ -155,6 +171,7 @@ def create_human(
     params : full parameters to apply (overrides preset/seed)
     lod : a level of detail of the model (``Model.lod_names``) for the body mesh (None = full)
     """
+    seed = _seed(seed)
     context, scene = _context_scene(context_or_scene)
     m, path = _resolve(model)
     try:  # a bad LOD name fails before anything is built
@@ -269,6 +286,7 @@ def sample(armature, seed: int | None = None, temperature: float = 1.0) -> Param
 def randomize(armature, seed: int | None = None, temperature: float = 1.0, keep_pose: bool = True) -> Params:
     """Apply a random identity; expressions, attributes, pose and transform are kept."""
     rig = _rig(armature)
+    seed = _seed(seed)
     model = character.model_for(rig)
     p = character.get_params(rig)
     r = model.sample_params(seed, temperature).resolved(model)

@@ -84,6 +84,20 @@ def test_presets_sampling_measurements(test_model_path):
     np.testing.assert_allclose(api.get_params(rig2).skeleton, model.sample_params(9).skeleton, atol=1e-6)
 
 
+def test_bad_seeds_are_refused_before_anything_is_built(test_model_path):
+    # seed 2**31 used to fail when stored on the character, after the build (a half-made scene)
+    rig = api.create_human(bpy.context, model=test_model_path, seed=api.MAX_SEED)
+    before = sorted(o.name for o in bpy.data.objects)
+    for bad in (api.MAX_SEED + 1, -1, 1.5, "7", True):
+        with pytest.raises(ParamsError) as info:
+            api.create_human(bpy.context, model=test_model_path, seed=bad)
+        assert info.value.field == "seed"
+        with pytest.raises(ParamsError):
+            api.randomize(rig, seed=bad)
+    assert sorted(o.name for o in bpy.data.objects) == before
+    assert rig.atlas.seed == api.MAX_SEED
+
+
 def test_scene_argument_and_collection(test_model_path):
     scene = bpy.context.scene
     coll = bpy.data.collections.new("people")
