@@ -6,6 +6,8 @@ follows its bone tree, not necessarily the model's joint order).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import bpy
 import numpy as np
 from mathutils import Matrix
@@ -183,14 +185,19 @@ def create_bones(
     lengths: np.ndarray,
     tolerance: float = 5e-7,
     max_passes: int = 2,
+    configure: Callable[[int, bpy.types.EditBone], None] | None = None,
 ) -> float:
     """Create bones with exact rest matrices in one Edit-mode pass; returns the worst rest-roll error.
 
     ``matrices`` (J, 4, 4) are rigid armature-space rest frames (bone +Y = the frame's +Y), parents
     precede children, nothing is connected or auto-oriented. Blender stores a bone as head/tail/roll
     and loses ~1e-5 rad of roll for bones pointing near -Y; the error is systematic, so up to
-    ``max_passes`` extra passes set those matrices pre-twisted by the measured error (the rig
-    builder does the same for the character's template rest)."""
+    ``max_passes`` extra passes set those matrices pre-twisted by the measured error.
+
+    ``configure(k, edit_bone)`` is called for every bone after its parent is set and before its rest
+    matrix is (the rig builder sets connection, inheritance, deform flags and bone collections
+    there); the defaults are unconnected, deforming, local location, full scale inheritance. The rig
+    builder and the export copy both create their bones here."""
     matrices = np.asarray(matrices, dtype=np.float64)
     _mode_set(context, armature, view_layer, "EDIT")
     try:
@@ -206,11 +213,13 @@ def create_bones(
             if p >= 0:
                 eb.parent = created[p]
             eb.use_connect = False
-            eb.matrix = Matrix(matrices[k].tolist())
             eb.use_deform = True
             eb.use_inherit_rotation = True
             eb.use_local_location = True
             eb.inherit_scale = "FULL"
+            if configure is not None:
+                configure(k, eb)
+            eb.matrix = Matrix(matrices[k].tolist())  # rest frame; the length is kept; no auto-orientation
     finally:
         _mode_set(context, armature, view_layer, "OBJECT")
     err = _roll_errors(armature, names, matrices)

@@ -113,71 +113,37 @@ def _mode_set(context, rig, view_layer, mode: str) -> None:
         bpy.ops.object.mode_set(mode=mode)
 
 
-def _twist_errors(rig, plan: rp.RigPlan) -> np.ndarray:
-    """Per bone, the rotation about its own Y axis by which Blender's rest matrix misses the plan."""
-    out = np.zeros(len(plan.bones))
-    bones = rig.data.bones
-    for k, b in enumerate(plan.bones):
-        e = b.matrix[:3, :3].T @ np.array(bones[b.name].matrix_local, dtype=np.float64)[:3, :3]
-        out[k] = 0.5 * (e[0, 2] - e[2, 0])
-    return out
-
-
-def _twisted(matrix: np.ndarray, angle: float) -> Matrix:
-    c, s = np.cos(angle), np.sin(angle)
-    ry = np.array([[c, 0.0, s, 0.0], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0], [0.0, 0.0, 0.0, 1.0]])
-    return Matrix((matrix @ ry).tolist())
-
-
 def _edit_bones(context, rig, plan: rp.RigPlan, view_layer) -> float:
-    """One Edit-mode pass creating every bone; returns the worst remaining rest-roll error.
-
-    Blender keeps a bone as head/tail/roll and rebuilds its matrix with a formula that loses
-    precision for bones pointing near -Y (eyes and toes of a character facing -Y: ~1e-5 of roll).
-    The error is systematic, so when it exceeds :data:`ROLL_TOLERANCE` a second Edit-mode pass sets
-    each bone's matrix pre-twisted by its measured error (at most MAX_ROLL_PASSES passes).
-    """
+    """Every bone of the plan in one Edit-mode pass (``bridge.armature_io.create_bones``: exact rest
+    frames, Blender's roll imprecision near -Y compensated up to :data:`ROLL_TOLERANCE` in at most
+    :data:`MAX_ROLL_PASSES` extra passes); returns the worst remaining rest-roll error."""
     arm = rig.data
     colls = {name: arm.collections.new(name) for name in plan.collections}
-    _mode_set(context, rig, view_layer, "EDIT")
-    try:
-        ebs = arm.edit_bones
-        created = []
-        for b in plan.bones:  # create all first (parents precede children)
-            eb = ebs.new(b.name)
-            eb.head = (0.0, 0.0, 0.0)
-            eb.tail = (0.0, b.length, 0.0)
-            created.append(eb)
-        for b, eb in zip(plan.bones, created):
-            if b.parent_index >= 0:
-                eb.parent = created[b.parent_index]
-            eb.use_connect = b.use_connect
-            eb.matrix = Matrix(b.matrix.tolist())  # rest frame; the length is kept; no auto-orientation
-            eb.inherit_scale = b.inherit_scale
-            eb.use_deform = b.use_deform
-            eb.use_local_location = b.use_local_location
-            eb.use_inherit_rotation = True
-            colls[b.collection].assign(eb)
-    finally:
-        _mode_set(context, rig, view_layer, "OBJECT")
+
+    def configure(k: int, eb) -> None:
+        b = plan.bones[k]
+        eb.use_connect = b.use_connect
+        eb.inherit_scale = b.inherit_scale
+        eb.use_deform = b.use_deform
+        eb.use_local_location = b.use_local_location
+        colls[b.collection].assign(eb)
+
+    err = armature_io.create_bones(
+        context,
+        rig,
+        view_layer,
+        [b.name for b in plan.bones],
+        np.array([b.parent_index for b in plan.bones], dtype=np.int64),
+        np.array([b.matrix for b in plan.bones], dtype=np.float64),
+        np.array([b.length for b in plan.bones], dtype=np.float64),
+        tolerance=ROLL_TOLERANCE,
+        max_passes=MAX_ROLL_PASSES,
+        configure=configure,
+    )
     for coll in colls.values():  # empty collections are noise
         if not coll.bones:
             arm.collections.remove(coll)
-    err = _twist_errors(rig, plan)
-    correction = np.zeros_like(err)
-    for _ in range(MAX_ROLL_PASSES):
-        if np.abs(err).max(initial=0.0) <= ROLL_TOLERANCE:
-            break
-        correction -= err
-        _mode_set(context, rig, view_layer, "EDIT")
-        try:
-            ebs = arm.edit_bones
-            for b, c in zip(plan.bones, correction):  # every bone: entering Edit mode re-derived all rolls
-                ebs[b.name].matrix = _twisted(b.matrix, c)
-        finally:
-            _mode_set(context, rig, view_layer, "OBJECT")
-        err = _twist_errors(rig, plan)
-    return float(np.abs(err).max(initial=0.0))
+    return err
 
 
 def _fill_params(rig, model, plan: rp.RigPlan, model_path: str) -> None:
