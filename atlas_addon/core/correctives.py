@@ -42,6 +42,11 @@ class CorrectiveGroup:
 class CorrectiveNetwork:
     """The corrective function of one model. Immutable after construction; stateless evaluation."""
 
+    #: a size bucket of the batched second layer holds groups within this factor of its smallest in
+    #: vertex count and hidden units (padding <= BUCKET_RATIO**2 x the stored layer, a full pass
+    #: reads the padded bytes: the pass is memory-bound)
+    BUCKET_RATIO = 1.3  # default body: 3.9 MB padded for 3.6 MB stored (4.97 MB at 2.0), 12 buckets
+
     def __init__(
         self,
         num_vertices: int,
@@ -91,6 +96,9 @@ class CorrectiveNetwork:
         # flat first layer for the batched full evaluation
         self._l1_rows, self._l1_cols, self._l1_vals, self._bias = rows, cols, vals, bias
         self._buckets = self._make_buckets()
+        self._all_outputs = (  # the scatter index of a pass with every bucket active (playback)
+            np.concatenate([out for _, out, _ in self._buckets]) if self._buckets else np.zeros(0, dtype=np.int64)
+        )
         # input position -> groups reading it
         self.groups_of_input: list[list[int]] = [[] for _ in range(self.feature_joints.size)]
         for g, grp in enumerate(self.groups):
@@ -114,11 +122,12 @@ class CorrectiveNetwork:
             n0 = max(self.groups[order[i]].vertices.size, 1)
             c0 = self.groups[order[i]].w2.shape[0]
             j = i
+            r = self.BUCKET_RATIO
             while (
                 j < len(order)
-                and self.groups[order[j]].vertices.size <= 2 * n0
-                and c0 <= 2 * self.groups[order[j]].w2.shape[0]
-                and self.groups[order[j]].w2.shape[0] <= 2 * c0
+                and self.groups[order[j]].vertices.size <= r * n0
+                and c0 <= r * self.groups[order[j]].w2.shape[0]
+                and self.groups[order[j]].w2.shape[0] <= r * c0
             ):
                 j += 1
             ids = order[i:j]
@@ -158,7 +167,8 @@ class CorrectiveNetwork:
             outs.append(out)
         if not contribs:
             return np.zeros((V, 3))
-        flat = np.bincount(np.concatenate(outs), weights=np.concatenate(contribs), minlength=3 * V + 1)
+        index = self._all_outputs if len(outs) == len(self._buckets) else np.concatenate(outs)
+        flat = np.bincount(index, weights=np.concatenate(contribs), minlength=3 * V + 1)
         return flat[: 3 * V].reshape(V, 3)
 
     # ------------------------------------------------------------------

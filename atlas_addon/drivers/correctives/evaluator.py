@@ -64,7 +64,7 @@ class _Entry:
         self.out = np.empty(self.num_vertices * 3, dtype=np.float32)
         self.dirty = True  # force a write on the next evaluation
         self.nonzero = True  # the key may hold non-zero offsets
-        self.fcurves: tuple | None = None  # (signature, [(bone, kind, index, fcurve)])
+        self.fcurves: tuple | None = None  # (signature, [(kind, bone indices, component indices, fcurves)])
         self.predictable: tuple | None = None  # (signature, bool): cached _rig_is_predictable
         self.modes: tuple[str, ...] | None = None  # cached pose-bone rotation modes
         self.helper_name = ""  # nodes sink in use ("" = shape-key sink)
@@ -371,8 +371,17 @@ def _rotation_fcurves(rig, e: _Entry):
         kind = {"rotation_euler": 0, "rotation_quaternion": 1, "rotation_axis_angle": 2}.get(prop)
         if kind is not None:
             found.append((bone, kind, fc.array_index, fc))
-    e.fcurves = (sig, found)
-    return found
+    # grouped per channel kind: (bone indices, component indices, f-curves), so a frame evaluates
+    # every curve in one comprehension and writes the values in one assignment
+    groups = []
+    for kind in range(3):
+        part = [f for f in found if f[1] == kind]
+        if part:
+            bones = np.array([f[0] for f in part], dtype=np.int64)
+            comps = np.array([f[2] for f in part], dtype=np.int64)
+            groups.append((kind, bones, comps, [f[3] for f in part]))
+    e.fcurves = (sig, groups)
+    return groups
 
 
 def _animation_signature(rig) -> tuple:
@@ -413,8 +422,8 @@ def _channel_rotations(rig, e: _Entry, frame: float | None) -> np.ndarray | None
     n = len(pbs)
     eul, quat, aa = armature_io.read_rotation_channels(rig)
     if frame is not None:
-        for bone, kind, idx, fc in _rotation_fcurves(rig, e):
-            (eul, quat, aa)[kind][bone, idx] = fc.evaluate(frame)
+        for kind, bones, comps, fcs in _rotation_fcurves(rig, e):
+            (eul, quat, aa)[kind][bones, comps] = [fc.evaluate(frame) for fc in fcs]
     if e.modes is None or len(e.modes) != n:
         e.modes = tuple(pb.rotation_mode for pb in pbs)
     try:
