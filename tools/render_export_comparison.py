@@ -41,6 +41,7 @@ def _label(bpy, scene, text, x, y, z, mat, size=0.075):
     ob = bpy.data.objects.new(f"label_{text[:8]}", cu)
     ob.location = (x, y, z)
     ob.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    ob.display.show_shadows = False  # Workbench: upright labels printed a faint copy of themselves on the floor
     scene.collection.objects.link(ob)
     return ob
 
