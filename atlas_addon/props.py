@@ -398,11 +398,12 @@ EXPORT_CORRECTIVE_ITEMS = [
 ]
 
 
-class ATLAS_PG_export(bpy.types.PropertyGroup):
-    """Export settings of the N-panel (per scene; the operator has the same properties)."""
+class ExportSettingsProps:
+    """The export settings shared by the N-panel (:class:`ATLAS_PG_export`, per scene) and the
+    File › Export operator (``atlas.export_character``): one definition, so they cannot drift."""
 
     format: EnumProperty(name="Format", items=EXPORT_FORMAT_ITEMS, default="FBX")
-    preset: EnumProperty(name="Preset", items=export_preset_items, description="Target pipeline")
+    preset: EnumProperty(name="Preset", items=export_preset_items, description="Target pipeline (axes, units, options)")
     animation: BoolProperty(
         name="Animation", default=False, description="Export a frame range (else the current frame)"
     )
@@ -426,6 +427,27 @@ class ATLAS_PG_export(bpy.types.PropertyGroup):
         default=False,
         description="USD: time-sampled mesh points (an exact geometry cache) instead of a skeleton",
     )
+
+
+#: the shared settings besides ``preset`` (whose items depend on ``format``: copied after it)
+EXPORT_SETTING_NAMES = (
+    "format",
+    "animation",
+    "use_scene_range",
+    "frame_start",
+    "frame_end",
+    "frame_step",
+    "correctives",
+    "exact",
+    "expressions",
+    "shape_targets",
+    "usd_points",
+)
+
+
+class ATLAS_PG_export(ExportSettingsProps, bpy.types.PropertyGroup):
+    """Export settings of the N-panel (per scene; the operator has the same properties)."""
+
     last_path: StringProperty(name="Last Export", subtype="FILE_PATH", description="File of the last export")
 
 

@@ -8,14 +8,14 @@ the character, so the operator has no undo step.
 import os
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from .. import character
 from ..core import export_plan as ep
 from ..core.errors import AtlasError
 from ..export import exporter
-from ..props import EXPORT_CORRECTIVE_ITEMS, EXPORT_FORMAT_ITEMS, export_preset_items
+from ..props import EXPORT_SETTING_NAMES, ExportSettingsProps
 from .base import RERAISE, AtlasOperatorMixin
 
 
@@ -35,7 +35,7 @@ def options_from(props) -> dict:
     return opts
 
 
-class ATLAS_OT_export_character(AtlasOperatorMixin, bpy.types.Operator, ExportHelper):
+class ATLAS_OT_export_character(ExportSettingsProps, AtlasOperatorMixin, bpy.types.Operator, ExportHelper):
     """Export the active ATLAS character for an animation pipeline (shaped rest skeleton, named
     expression morph targets, baked pose correctives)"""
 
@@ -45,31 +45,6 @@ class ATLAS_OT_export_character(AtlasOperatorMixin, bpy.types.Operator, ExportHe
 
     filename_ext = ".fbx"
     filter_glob: StringProperty(default="*.fbx;*.glb;*.gltf;*.usd;*.usdc;*.usda", options={"HIDDEN"})
-    format: EnumProperty(name="Format", items=EXPORT_FORMAT_ITEMS, default="FBX")
-    preset: EnumProperty(name="Preset", items=export_preset_items, description="Target pipeline (axes, units, options)")
-    animation: BoolProperty(
-        name="Animation", default=False, description="Export a frame range (else the current frame)"
-    )
-    use_scene_range: BoolProperty(name="Scene Range", default=True, description="Use the scene's frame range")
-    frame_start: IntProperty(name="Start", default=1)
-    frame_end: IntProperty(name="End", default=250)
-    frame_step: IntProperty(name="Step", default=1, min=1)
-    correctives: EnumProperty(name="Pose Correctives", items=EXPORT_CORRECTIVE_ITEMS, default="AUTO")
-    exact: BoolProperty(
-        name="Exact Skinning",
-        default=True,
-        description="Fold the skinning difference into the corrective targets so every exported frame "
-        "equals the character (off: plain skinning of the shaped bind mesh)",
-    )
-    expressions: BoolProperty(name="Expressions", default=True, description="Expressions as named morph targets")
-    shape_targets: BoolProperty(
-        name="Shape Targets", default=False, description="Also the surface shape components as morph targets"
-    )
-    usd_points: BoolProperty(
-        name="Points Cache",
-        default=False,
-        description="USD: time-sampled mesh points (an exact geometry cache) instead of a skeleton",
-    )
     use_scene_settings: BoolProperty(default=False, options={"SKIP_SAVE", "HIDDEN"})
 
     _gen = None
@@ -81,9 +56,7 @@ class ATLAS_OT_export_character(AtlasOperatorMixin, bpy.types.Operator, ExportHe
 
     def _take_scene_settings(self, context) -> None:
         s = context.scene.atlas.export
-        for name in ("format", "animation", "use_scene_range", "frame_start", "frame_end", "frame_step"):
-            setattr(self, name, getattr(s, name))
-        for name in ("correctives", "exact", "expressions", "shape_targets", "usd_points"):
+        for name in EXPORT_SETTING_NAMES:
             setattr(self, name, getattr(s, name))
         self.preset = s.preset
         self.use_scene_settings = False
