@@ -9,7 +9,7 @@ from .. import api, character
 from ..anim import bvh as anim_bvh
 from ..core.errors import AtlasError
 from ..drivers.correctives import bake as bake_mod
-from .base import RERAISE, AtlasOperatorMixin
+from .base import RERAISE, AtlasOperatorMixin, ModalProgressMixin
 
 MAP_ITEMS = [
     ("AUTO", "Automatic", "The built-in map that matches the most joints of the file"),
@@ -172,7 +172,7 @@ class ATLAS_OT_import_bvh(AtlasOperatorMixin, _BvhOptions, bpy.types.Operator, I
         return {"FINISHED"}
 
 
-class ATLAS_OT_import_bvh_modal(AtlasOperatorMixin, _BvhOptions, bpy.types.Operator):
+class ATLAS_OT_import_bvh_modal(ModalProgressMixin, AtlasOperatorMixin, _BvhOptions, bpy.types.Operator):
     """Import a BVH onto the active character step by step (progress in the status bar, Esc cancels)"""
 
     bl_idname = "atlas.import_bvh_modal"
@@ -183,7 +183,6 @@ class ATLAS_OT_import_bvh_modal(AtlasOperatorMixin, _BvhOptions, bpy.types.Opera
     filter_glob: StringProperty(default="*.bvh", options={"HIDDEN"})
 
     _steps = None
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -206,19 +205,7 @@ class ATLAS_OT_import_bvh_modal(AtlasOperatorMixin, _BvhOptions, bpy.types.Opera
         except AtlasError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.001, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _finish(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        context.workspace.status_text_set(None)
+        return self._begin_modal(context)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -230,8 +217,7 @@ class ATLAS_OT_import_bvh_modal(AtlasOperatorMixin, _BvhOptions, bpy.types.Opera
             return {"RUNNING_MODAL"}
         try:
             frac, msg = next(self._steps)
-            context.window_manager.progress_update(int(100 * frac))
-            context.workspace.status_text_set(f"{msg}: {int(100 * frac)}% (Esc to cancel)")
+            self._progress(context, frac, f"{msg}: {int(100 * frac)}% (Esc to cancel)")
             return {"RUNNING_MODAL"}
         except StopIteration:
             self._finish(context)

@@ -35,3 +35,34 @@ class AtlasOperatorMixin:
                 raise
             self.report({"ERROR"}, f"{type(exc).__name__}: {exc}")
             return {"CANCELLED"}
+
+
+class ModalProgressMixin:
+    """The window-manager plumbing of the modal operators (bake, BVH import, export, fit): a timer that
+    steps the work, the progress bar and the status-bar text, and their removal however the work ends.
+    Subclasses keep their own ``modal`` (what one step is, what Esc undoes)."""
+
+    _timer = None
+
+    def _begin_modal(self, context, fraction: float = 0.0) -> set:
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        if fraction:
+            wm.progress_update(int(100 * fraction))
+        self._timer = wm.event_timer_add(0.001, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _progress(self, context, fraction: float, text: str) -> None:
+        context.window_manager.progress_update(int(100 * fraction))
+        if context.workspace is not None:
+            context.workspace.status_text_set(text)
+
+    def _finish(self, context) -> None:
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)

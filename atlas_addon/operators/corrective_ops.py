@@ -6,7 +6,7 @@ from bpy.props import IntProperty
 from .. import character
 from ..core.errors import AtlasError
 from ..drivers.correctives import bake as bake_mod
-from .base import RERAISE, AtlasOperatorMixin
+from .base import RERAISE, AtlasOperatorMixin, ModalProgressMixin
 
 
 def _poll(context) -> bool:
@@ -14,7 +14,7 @@ def _poll(context) -> bool:
     return rig is not None and rig.atlas.has_correctives
 
 
-class ATLAS_OT_bake_correctives(AtlasOperatorMixin, bpy.types.Operator):
+class ATLAS_OT_bake_correctives(ModalProgressMixin, AtlasOperatorMixin, bpy.types.Operator):
     """Bake the live pose correctives of a frame range into keyframed shape keys (for FBX/glTF/USD export)"""
 
     bl_idname = "atlas.bake_correctives"
@@ -26,7 +26,6 @@ class ATLAS_OT_bake_correctives(AtlasOperatorMixin, bpy.types.Operator):
     step: IntProperty(name="Step", default=1, min=1)
 
     _gen = None
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -67,18 +66,7 @@ class ATLAS_OT_bake_correctives(AtlasOperatorMixin, bpy.types.Operator):
         except AtlasError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.001, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _finish(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
+        return self._begin_modal(context)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -90,17 +78,14 @@ class ATLAS_OT_bake_correctives(AtlasOperatorMixin, bpy.types.Operator):
             return {"RUNNING_MODAL"}
         try:
             frac, _res = next(self._gen)
-            context.window_manager.progress_update(int(100 * frac))
-            context.workspace.status_text_set(f"Baking pose correctives: {int(100 * frac)}% (Esc to cancel)")
+            self._progress(context, frac, f"Baking pose correctives: {int(100 * frac)}% (Esc to cancel)")
             return {"RUNNING_MODAL"}
         except StopIteration:
             self._finish(context)
-            context.workspace.status_text_set(None)
             self.report({"INFO"}, "Pose correctives baked")
             return {"FINISHED"}
         except Exception as exc:
             self._finish(context)
-            context.workspace.status_text_set(None)
             if RERAISE:
                 raise
             self.report({"ERROR"}, str(exc))

@@ -16,7 +16,7 @@ from ..core import export_plan as ep
 from ..core.errors import AtlasError
 from ..export import exporter
 from ..props import EXPORT_SETTING_NAMES, ExportSettingsProps
-from .base import RERAISE, AtlasOperatorMixin
+from .base import RERAISE, AtlasOperatorMixin, ModalProgressMixin
 
 
 def options_from(props) -> dict:
@@ -35,7 +35,9 @@ def options_from(props) -> dict:
     return opts
 
 
-class ATLAS_OT_export_character(ExportSettingsProps, AtlasOperatorMixin, bpy.types.Operator, ExportHelper):
+class ATLAS_OT_export_character(
+    ExportSettingsProps, ModalProgressMixin, AtlasOperatorMixin, bpy.types.Operator, ExportHelper
+):
     """Export the active ATLAS character for an animation pipeline (shaped rest skeleton, named
     expression morph targets, baked pose correctives)"""
 
@@ -48,7 +50,6 @@ class ATLAS_OT_export_character(ExportSettingsProps, AtlasOperatorMixin, bpy.typ
     use_scene_settings: BoolProperty(default=False, options={"SKIP_SAVE", "HIDDEN"})
 
     _gen = None
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -146,20 +147,7 @@ class ATLAS_OT_export_character(ExportSettingsProps, AtlasOperatorMixin, bpy.typ
                 raise
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.001, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _finish(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        return self._begin_modal(context)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -171,9 +159,7 @@ class ATLAS_OT_export_character(ExportSettingsProps, AtlasOperatorMixin, bpy.typ
             return {"RUNNING_MODAL"}
         try:
             frac, msg, res = next(self._gen)
-            context.window_manager.progress_update(int(100 * frac))
-            if context.workspace is not None:
-                context.workspace.status_text_set(f"ATLAS export: {msg} ({int(100 * frac)}%, Esc to cancel)")
+            self._progress(context, frac, f"ATLAS export: {msg} ({int(100 * frac)}%, Esc to cancel)")
             if res is not None:
                 self._finish(context)
                 self._done(context, res)

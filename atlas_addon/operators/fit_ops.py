@@ -7,7 +7,7 @@ from .. import api, character
 from ..core.errors import AtlasError
 from ..core.fitting import focal_mm_to_px
 from ..fit import images
-from .base import RERAISE, AtlasOperatorMixin
+from .base import RERAISE, AtlasOperatorMixin, ModalProgressMixin
 
 
 def _request(context):
@@ -23,7 +23,7 @@ def _request(context):
     return image, mask, kp, focal
 
 
-class ATLAS_OT_fit_image(AtlasOperatorMixin, bpy.types.Operator):
+class ATLAS_OT_fit_image(ModalProgressMixin, AtlasOperatorMixin, bpy.types.Operator):
     """Fit the active character (or a new one) to the photo: skeleton and pose from keypoints,
     surface shape from the mask; sets up ATLAS_fit_camera. Esc cancels"""
 
@@ -32,7 +32,6 @@ class ATLAS_OT_fit_image(AtlasOperatorMixin, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     _gen = None
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -70,21 +69,7 @@ class ATLAS_OT_fit_image(AtlasOperatorMixin, bpy.types.Operator):
             return {"CANCELLED"}
         except StopIteration:  # pragma: no cover - a fit always yields
             return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        wm.progress_update(int(100 * step.fraction))
-        self._timer = wm.event_timer_add(0.001, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _finish(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        return self._begin_modal(context, step.fraction)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -96,11 +81,11 @@ class ATLAS_OT_fit_image(AtlasOperatorMixin, bpy.types.Operator):
             return {"RUNNING_MODAL"}
         try:
             step = next(self._gen)
-            context.window_manager.progress_update(int(100 * step.fraction))
-            if context.workspace is not None:
-                context.workspace.status_text_set(
-                    f"ATLAS fit: {step.stage} — {step.message} ({int(100 * step.fraction)}%, Esc to cancel)"
-                )
+            self._progress(
+                context,
+                step.fraction,
+                f"ATLAS fit: {step.stage} — {step.message} ({int(100 * step.fraction)}%, Esc to cancel)",
+            )
             return {"RUNNING_MODAL"}
         except StopIteration as stop:
             self._finish(context)

@@ -191,3 +191,58 @@ def test_select_character(test_model_path):
     bpy.context.view_layer.objects.active = None
     assert bpy.ops.atlas.select_character(name=rig.name) == {"FINISHED"}
     assert bpy.context.view_layer.objects.active == rig
+
+
+def test_modal_operators_step_report_and_clean_up():
+    """The modal paths (no event loop in the bpy module, so driven here with a recording window
+    manager): progress, status text, and timer/progress/status removed however the work ends."""
+    from types import SimpleNamespace
+
+    from atlas_addon.operators.base import ModalProgressMixin
+    from atlas_addon.operators.corrective_ops import ATLAS_OT_bake_correctives
+    from atlas_addon.operators.export_ops import ATLAS_OT_export_character
+
+    calls = []
+
+    class WM:
+        def __getattr__(self, name):
+            return lambda *args, **_kw: calls.append((name, *args)) or "timer"
+
+    class WS:
+        def status_text_set(self, text):
+            calls.append(("status", text))
+
+    ctx = SimpleNamespace(window_manager=WM(), workspace=WS(), window=object())
+
+    def operator(cls, gen):
+        class Op(ModalProgressMixin):
+            modal = cls.modal
+
+            def report(self, kind, msg):
+                calls.append(("report", msg))
+
+        op = Op()
+        op._gen = gen
+        assert op._begin_modal(ctx) == {"RUNNING_MODAL"}
+        return op
+
+    op = operator(ATLAS_OT_bake_correctives, iter([(0.5, None)]))
+    assert op.modal(ctx, SimpleNamespace(type="TIMER")) == {"RUNNING_MODAL"}
+    assert ("progress_update", 50) in calls and ("status", "Baking pose correctives: 50% (Esc to cancel)") in calls
+    assert op.modal(ctx, SimpleNamespace(type="TIMER")) == {"FINISHED"}
+    assert calls[-4:] == [
+        ("event_timer_remove", "timer"),
+        ("progress_end",),
+        ("status", None),
+        ("report", "Pose correctives baked"),
+    ]
+    calls.clear()
+    op = operator(ATLAS_OT_export_character, (x for x in [(0.1, "writing", None)]))
+    assert op.modal(ctx, SimpleNamespace(type="ESC")) == {"CANCELLED"}
+    assert calls[-4:] == [
+        ("event_timer_remove", "timer"),
+        ("progress_end",),
+        ("status", None),
+        ("report", "Export cancelled"),
+    ]
+    assert op._timer is None
