@@ -7,7 +7,8 @@
   channels) equal to the parameters — animated, scripted or edited — outside the per-pose path;
   :mod:`.stage`: the hidden identity stage where the shape keys are blended once per identity
   change; :mod:`.migrate`: characters saved by older versions brought to this layout;
-  :mod:`.duplicates`: linked duplicates made characters of their own.
+  :mod:`.duplicates`: linked duplicates made characters of their own; :mod:`.handlers`: what their
+  persistent handlers share (re-entrancy guard, the render rule, the updated datablocks).
 * :mod:`.correctives`: the live sparse non-linear pose correctives: the persistent handlers that
   evaluate them (:mod:`.correctives.evaluator`), where the offsets go (:mod:`.correctives.sink`:
   a Geometry Nodes helper attribute or the ``ATLAS_corrective`` shape key) and the bake to keyframed

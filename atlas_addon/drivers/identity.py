@@ -38,7 +38,7 @@ from ..core import caches, ranges
 from ..core.identity import RIG_VERSION
 from ..core.kinds import ParamGroup, Role
 from ..log import get_logger, log_once
-from . import duplicates, migrate, stage
+from . import duplicates, handlers, migrate, stage
 
 log = get_logger(__name__)
 
@@ -71,10 +71,6 @@ _RANGES = {
     ParamGroup.SKELETON: ranges.LATENT_RANGE,
     ParamGroup.ATTRIBUTES: ranges.ATTRIBUTE_RANGE,
 }
-
-
-class _Guard:
-    busy = False
 
 
 # ---------------------------------------------------------------------------------------- applying
@@ -215,33 +211,11 @@ def _parse(path: str):
         return None
 
 
-def _updated(depsgraph) -> set[int] | None:
-    """``session_uid`` of every original datablock the depsgraph update evaluated (None: unknown)."""
-    if depsgraph is None:
-        return None
-    out = set()
-    for u in depsgraph.updates:
-        orig = u.id.original
-        if orig is not None:
-            out.add(orig.session_uid)
-    return out
-
-
 # ---------------------------------------------------------------------------------------- handlers
 def _may_write(scene, depsgraph) -> bool:
-    """Not from a render started in the UI without *Render › Lock Interface*: Blender renders on
-    another thread then (the live correctives follow the same rule); background renders write."""
-    ui_render = depsgraph is not None and depsgraph.mode == "RENDER" and not bpy.app.background
-    if ui_render and not scene.render.use_lock_interface:
-        log_once(
-            log,
-            "identity-render-lock",
-            "ATLAS: keyed identity parameters are not applied while rendering from the UI without "
-            "Render > Lock Interface (Blender renders on another thread); enable it.",
-            level=logging.WARNING,
-        )
-        return False
-    return True
+    return handlers.may_write(
+        scene, depsgraph, log, "identity-render-lock", "keyed identity parameters are not applied"
+    )
 
 
 def _frame_pre(scene, depsgraph) -> None:
@@ -278,7 +252,7 @@ def _post(scene, depsgraph, frame_change: bool) -> None:
     Blender evaluate once more. Characters the update did not touch cost nothing."""
     if not _may_write(scene, depsgraph):
         return
-    updated = _updated(depsgraph)
+    updated = handlers.updated_ids(depsgraph)
     for rig in character.scene_rigs(scene):
         try:
             touched = updated is None or rig.session_uid in updated
@@ -309,16 +283,7 @@ def _post(scene, depsgraph, frame_change: bool) -> None:
             )
 
 
-def _guarded(fn, *args) -> None:
-    if _Guard.busy:
-        return
-    _Guard.busy = True
-    try:
-        fn(*args)
-    except Exception:  # noqa: BLE001
-        log_once(log, "identity-handler", "ATLAS identity handler failed", exc_info=True)
-    finally:
-        _Guard.busy = False
+_guarded = handlers.Guard(log, "identity-handler", "ATLAS identity handler failed")
 
 
 @persistent

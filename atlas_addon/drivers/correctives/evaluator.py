@@ -39,7 +39,7 @@ from ...core.kinds import CorrectiveTarget, Role
 from ...core.live import LiveCorrectives
 from ...core.rotation import channel_rotations
 from ...log import get_logger, log_once
-from .. import duplicates
+from .. import duplicates, handlers
 from . import sink
 
 log = get_logger(__name__)
@@ -80,8 +80,7 @@ ENTRIES = caches.cache("live_correctives", caches.Lifetime.BLEND, "evaluator sta
 _REPAIR = caches.cache("pending_repairs", caches.Lifetime.BLEND, "rig name per session_uid of a queued sink repair")
 
 
-class _Guard:
-    busy = False  # re-entrancy guard of the handlers
+class _Sweep:  # deleted characters: their orphaned helpers are swept from a timer
     objects = -1  # object count at the last verify pass (a drop = something was deleted)
     sweep_queued = False
 
@@ -254,21 +253,7 @@ def repair(rig) -> bool:
 
 
 def _may_write(scene, depsgraph) -> bool:
-    if (
-        depsgraph is not None
-        and depsgraph.mode == "RENDER"
-        and not bpy.app.background
-        and not scene.render.use_lock_interface
-    ):
-        log_once(
-            log,
-            "render-lock",
-            "ATLAS correctives are not written while rendering from the UI "
-            "without Render > Lock Interface (Blender renders on another thread); enable it.",
-            level=30,
-        )
-        return False
-    return True
+    return handlers.may_write(scene, depsgraph, log, "render-lock", "correctives are not written")
 
 
 # ---------------------------------------------------------------------------------------- LODs
@@ -480,14 +465,14 @@ def _schedule_sweep() -> None:
     here, the work outside the handler). Background scripts: ``api.remove_orphans()``, and every
     file load sweeps too (registration)."""
     n = len(bpy.data.objects)
-    dropped = 0 <= n < _Guard.objects
-    _Guard.objects = n
-    if not dropped or _Guard.sweep_queued or bpy.app.background:
+    dropped = 0 <= n < _Sweep.objects
+    _Sweep.objects = n
+    if not dropped or _Sweep.sweep_queued or bpy.app.background:
         return
-    _Guard.sweep_queued = True
+    _Sweep.sweep_queued = True
 
     def run():
-        _Guard.sweep_queued = False
+        _Sweep.sweep_queued = False
         try:
             sink.remove_orphans()
         except Exception:  # noqa: BLE001
@@ -515,24 +500,11 @@ def _pose_unchanged(rig) -> bool:
     return True
 
 
-def _updated_rigs(depsgraph) -> set[int] | None:
-    """``session_uid`` of the armature objects this update evaluated (None: unknown, check all)."""
-    if depsgraph is None:
-        return None
-    out = set()
-    for u in depsgraph.updates:
-        if isinstance(u.id, bpy.types.Object) and u.id.type == "ARMATURE":
-            orig = u.id.original
-            if orig is not None:
-                out.add(orig.session_uid)
-    return out
-
-
 def _verify(scene, depsgraph) -> None:
     _schedule_sweep()
     if not _may_write(scene, depsgraph):
         return
-    updated = _updated_rigs(depsgraph)
+    updated = handlers.updated_ids(depsgraph)  # membership of the rigs is all that is asked
     for rig in _scene_rigs(scene):
         try:
             e = ENTRIES.get(rig.session_uid)
@@ -569,16 +541,7 @@ def _verify(scene, depsgraph) -> None:
 
 
 # ---------------------------------------------------------------------------------------- handlers
-def _guarded(fn, *args) -> None:
-    if _Guard.busy:
-        return
-    _Guard.busy = True
-    try:
-        fn(*args)
-    except Exception:  # noqa: BLE001
-        log_once(log, "handler", "ATLAS correctives handler failed", exc_info=True)
-    finally:
-        _Guard.busy = False
+_guarded = handlers.Guard(log, "handler", "ATLAS correctives handler failed")
 
 
 @persistent
