@@ -8,7 +8,8 @@
   :mod:`.stage`: the hidden identity stage where the shape keys are blended once per identity
   change; :mod:`.migrate`: characters saved by older versions brought to this layout;
   :mod:`.duplicates`: linked duplicates made characters of their own; :mod:`.handlers`: what their
-  persistent handlers share (re-entrancy guard, the render rule, the updated datablocks).
+  persistent handlers share (re-entrancy guard, the render rule, the updated datablocks);
+  :mod:`.node_groups`: the versioned Geometry Nodes groups of the stage and the corrective sink.
 * :mod:`.correctives`: the live sparse non-linear pose correctives: the persistent handlers that
   evaluate them (:mod:`.correctives.evaluator`), where the offsets go (:mod:`.correctives.sink`:
   a Geometry Nodes helper attribute or the ``ATLAS_corrective`` shape key) and the bake to keyframed

@@ -28,6 +28,7 @@ from mathutils import Matrix
 from .. import character
 from ..core.kinds import Role
 from ..log import get_logger
+from . import node_groups
 
 log = get_logger(__name__)
 
@@ -54,47 +55,36 @@ _GROUP_VERSION = 1
 
 def node_group() -> bpy.types.NodeTree:
     """The shared node group (created once per file): the stage's geometry, else the input."""
-    ng = bpy.data.node_groups.get(NODE_GROUP)
-    if ng is not None and ng.get("atlas_version") == _GROUP_VERSION:
-        return ng
-    if ng is None:
-        ng = bpy.data.node_groups.new(NODE_GROUP, "GeometryNodeTree")
-    ng.nodes.clear()
-    ng.interface.clear()
-    ng.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    sock = ng.interface.new_socket("Stage", in_out="INPUT", socket_type="NodeSocketObject")
-    sock.description = "The character's identity stage: its evaluated mesh is the shaped rest surface"
-    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
-    n, link = ng.nodes, ng.links.new
-    gin, gout = n.new("NodeGroupInput"), n.new("NodeGroupOutput")
-    info = n.new("GeometryNodeObjectInfo")
-    info.transform_space = "ORIGINAL"  # the stage's own (= the body's) space, whatever its transform
-    size = n.new("GeometryNodeAttributeDomainSize")
-    size.component = "MESH"
-    has = n.new("FunctionNodeCompare")
-    has.data_type = "INT"
-    has.operation = "GREATER_THAN"
-    switch = n.new("GeometryNodeSwitch")
-    switch.input_type = "GEOMETRY"
-    link(gin.outputs["Stage"], info.inputs["Object"])
-    link(info.outputs["Geometry"], size.inputs["Geometry"])
-    link(size.outputs["Point Count"], has.inputs[2])  # A (the INT inputs of the compare node)
-    has.inputs[3].default_value = 0  # B
-    link(has.outputs["Result"], switch.inputs["Switch"])
-    link(gin.outputs["Geometry"], switch.inputs["False"])
-    link(info.outputs["Geometry"], switch.inputs["True"])
-    link(switch.outputs[0], gout.inputs[0])
-    for i, node in enumerate((gin, info, size, has, switch, gout)):
-        node.location = (200 * i, 0)
-    ng["atlas_version"] = _GROUP_VERSION
-    return ng
+
+    def build(n, link, gin, gout, info):
+        info.transform_space = "ORIGINAL"  # the stage's own (= the body's) space, whatever its transform
+        size = n.new("GeometryNodeAttributeDomainSize")
+        size.component = "MESH"
+        has = n.new("FunctionNodeCompare")
+        has.data_type = "INT"
+        has.operation = "GREATER_THAN"
+        switch = n.new("GeometryNodeSwitch")
+        switch.input_type = "GEOMETRY"
+        link(info.outputs["Geometry"], size.inputs["Geometry"])
+        link(size.outputs["Point Count"], has.inputs[2])  # A (the INT inputs of the compare node)
+        has.inputs[3].default_value = 0  # B
+        link(has.outputs["Result"], switch.inputs["Switch"])
+        link(gin.outputs["Geometry"], switch.inputs["False"])
+        link(info.outputs["Geometry"], switch.inputs["True"])
+        link(switch.outputs[0], gout.inputs[0])
+        return [size, has, switch]
+
+    return node_groups.object_input_group(
+        NODE_GROUP,
+        _GROUP_VERSION,
+        "Stage",
+        "The character's identity stage: its evaluated mesh is the shaped rest surface",
+        build,
+    )
 
 
 def input_identifier(ng) -> str:
-    for item in ng.interface.items_tree:
-        if getattr(item, "in_out", None) == "INPUT" and item.name == "Stage":
-            return item.identifier
-    raise RuntimeError("node group has no Stage input")
+    return node_groups.input_identifier(ng, "Stage")
 
 
 def modifier(body):

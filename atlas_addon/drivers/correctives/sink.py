@@ -28,7 +28,7 @@ from ...core import naming
 from ...core.identity import MIRROR_PROPERTIES
 from ...core.kinds import Role
 from ...log import get_logger
-from .. import stage
+from .. import node_groups, stage
 
 log = get_logger(__name__)
 
@@ -41,46 +41,35 @@ _GROUP_VERSION = 1
 
 def node_group() -> bpy.types.NodeTree:
     """The shared node group (created once per file): position += helper attribute[index]."""
-    ng = bpy.data.node_groups.get(NODE_GROUP)
-    if ng is not None and ng.get("atlas_version") == _GROUP_VERSION:
-        return ng
-    if ng is None:
-        ng = bpy.data.node_groups.new(NODE_GROUP, "GeometryNodeTree")
-    ng.nodes.clear()
-    ng.interface.clear()
-    ng.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    sock = ng.interface.new_socket("Offsets", in_out="INPUT", socket_type="NodeSocketObject")
-    sock.description = "Helper object whose 'atlas_corrective' point attribute holds the offsets"
-    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
-    n, link = ng.nodes, ng.links.new
-    gin, gout = n.new("NodeGroupInput"), n.new("NodeGroupOutput")
-    info = n.new("GeometryNodeObjectInfo")
-    attr = n.new("GeometryNodeInputNamedAttribute")
-    attr.data_type = "FLOAT_VECTOR"
-    attr.inputs["Name"].default_value = ATTRIBUTE
-    sample = n.new("GeometryNodeSampleIndex")
-    sample.data_type = "FLOAT_VECTOR"
-    sample.domain = "POINT"
-    index = n.new("GeometryNodeInputIndex")
-    setpos = n.new("GeometryNodeSetPosition")
-    link(gin.outputs["Offsets"], info.inputs["Object"])
-    link(info.outputs["Geometry"], sample.inputs["Geometry"])
-    link(attr.outputs["Attribute"], sample.inputs[1])
-    link(index.outputs[0], sample.inputs["Index"])
-    link(gin.outputs["Geometry"], setpos.inputs["Geometry"])
-    link(sample.outputs[0], setpos.inputs["Offset"])
-    link(setpos.outputs[0], gout.inputs[0])
-    for i, node in enumerate((gin, info, attr, index, sample, setpos, gout)):
-        node.location = (200 * i, 0)
-    ng["atlas_version"] = _GROUP_VERSION
-    return ng
+
+    def build(n, link, gin, gout, info):
+        attr = n.new("GeometryNodeInputNamedAttribute")
+        attr.data_type = "FLOAT_VECTOR"
+        attr.inputs["Name"].default_value = ATTRIBUTE
+        sample = n.new("GeometryNodeSampleIndex")
+        sample.data_type = "FLOAT_VECTOR"
+        sample.domain = "POINT"
+        index = n.new("GeometryNodeInputIndex")
+        setpos = n.new("GeometryNodeSetPosition")
+        link(info.outputs["Geometry"], sample.inputs["Geometry"])
+        link(attr.outputs["Attribute"], sample.inputs[1])
+        link(index.outputs[0], sample.inputs["Index"])
+        link(gin.outputs["Geometry"], setpos.inputs["Geometry"])
+        link(sample.outputs[0], setpos.inputs["Offset"])
+        link(setpos.outputs[0], gout.inputs[0])
+        return [attr, index, sample, setpos]
+
+    return node_groups.object_input_group(
+        NODE_GROUP,
+        _GROUP_VERSION,
+        "Offsets",
+        "Helper object whose 'atlas_corrective' point attribute holds the offsets",
+        build,
+    )
 
 
 def input_identifier(ng) -> str:
-    for item in ng.interface.items_tree:
-        if getattr(item, "in_out", None) == "INPUT" and item.name == "Offsets":
-            return item.identifier
-    raise RuntimeError("node group has no Offsets input")
+    return node_groups.input_identifier(ng, "Offsets")
 
 
 def modifier(body):
