@@ -45,6 +45,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from atlas_addon.core import model_format as fmt  # noqa: E402
+from atlas_addon.core.fitting.keypoint_maps import COCO17, FEET6  # noqa: E402
 from atlas_addon.core.frames import local_from_world  # noqa: E402
 from tools.mh import assets as AS  # noqa: E402
 from tools.mh import equivalence as EQ  # noqa: E402
@@ -461,31 +462,7 @@ def expression_block(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndar
     )
 
 
-KEYPOINT_ORDER = [
-    "nose",
-    "left_eye",
-    "right_eye",
-    "left_ear",
-    "right_ear",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-    "left_big_toe",
-    "left_small_toe",
-    "left_heel",
-    "right_big_toe",
-    "right_small_toe",
-    "right_heel",
-]
+KEYPOINT_ORDER = COCO17 + FEET6  # the default body's keypoints: COCO-17 then the 6 foot points
 
 
 def keypoint_block(wheel: Wheel, assets: AS.Assets) -> tuple[dict[str, np.ndarray], list[str]]:
